@@ -1,0 +1,473 @@
+"""01 - Demonstration data: the robomimic / MimicGen HDF5 layout, collection, batches.
+
+The paper trains on MimicGen's "core" datasets (Sec. V-A): 1000 machine-generated,
+suboptimal demonstrations per task, failures included. Those files and MimicGen's envs
+cannot be had here, so this chapter makes data of the same kind: each task's scripted
+expert (tasks/) is run with MimicGen-like noise and varied speed, and written in the
+same layout (DESIGN.md section 2), so a real MimicGen file loads through the same code.
+
+Sections
+  1. Layout      the HDF5 schema, written atomically; the checks a reader runs
+  2. Reading     demos into memory; what a real MimicGen core file lacks is derived
+  3. Collection  expert episodes in worker processes -> one file (`collect`)
+  4. Training    normalisation statistics; length-10 sequence batches (robomimic padding)
+  5. Replay      reset an env to a stored state and get back the stored observation
+  6. Summary     `info`
+
+Run
+  python 01_data.py collect --task coffee --n 20          # ~40 s on 2 cores -> data/coffee.hdf5
+  python 01_data.py collect --task coffee --n 20 --images # + 84x84 agentview / wrist frames
+  python 01_data.py info data/coffee.hdf5                 # demos, lengths, keys, masks, checks
+
+Imports tasks/; imported by 02_subgoals.py and later chapters
+(`importlib.import_module("01_data")`).
+"""
+import argparse
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import h5py
+import numpy as np
+from tqdm import tqdm
+
+LOW_DIM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"]  # robomimic defaults
+IMAGE_KEYS = ["agentview_image", "robot0_eye_in_hand_image"]
+SUITE_VERSION = "pds-tasks-0.1 (robosuite 1.5 re-creation of MimicGen D0)"
+
+
+@dataclass
+class Args:
+    command: str = "collect"
+    """collect | info"""
+    task: str = "coffee"
+    """task name (DESIGN.md 1b)"""
+    n: int = 200
+    """successful demos to collect (MimicGen keeps generating until it has n)"""
+    images: bool = False
+    """also store 84x84 agentview and eye-in-hand frames"""
+    workers: int = 1
+    """worker processes for collection"""
+    seed: int = 0
+    """episode i uses seed (seed, i): the same file whatever the worker count"""
+    keep_failures: bool = False
+    """also write failed episodes (attr success=0, listed in mask/failed)"""
+    noise: float = 0.05
+    """Gaussian action noise on the arm dimensions (MimicGen's default action_noise)"""
+    camera_size: int = 84
+    """image side in pixels"""
+    valid_frac: float = 0.1
+    """fraction of successful demos in mask/valid"""
+    out: str = ""
+    """output path; default data/<task>.hdf5 (data/<task>_image.hdf5 with --images)"""
+    file: str = ""
+    """dataset path for `info`"""
+
+
+class DataError(Exception):
+    """A dataset that is missing or not in the expected layout (message says what to do)."""
+
+
+# ============================================================================ 1. Layout
+def write_dataset(path, episodes, env_args, valid_frac=0.1, seed=0):
+    """Write episodes in the robomimic / MimicGen layout, atomically.
+
+    The file is built under `<path>.partial` and renamed only once complete, so a killed
+    run never leaves a file at `path` that looks finished (and never touches an old one).
+    `episodes` is an iterable of dicts (see `run_episode`); it may be a generator.
+    """
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".partial"
+    names, ok, total = [], [], 0
+    try:
+        with h5py.File(tmp, "w") as f:
+            data = f.create_group("data")
+            for i, ep in enumerate(episodes):
+                name = f"demo_{i}"
+                g = data.create_group(name)
+                T = len(ep["actions"])
+                g.attrs["num_samples"] = T
+                g.attrs["model_file"] = ep["model_file"]
+                g.attrs["success"] = int(ep["success"])
+                g.attrs["seed"] = json.dumps(ep.get("seed"))
+                g.create_dataset("actions", data=np.asarray(ep["actions"], np.float32))  # (T, 7)
+                g.create_dataset("states", data=np.asarray(ep["states"], np.float64))    # (T, S)
+                g.create_dataset("rewards", data=np.asarray(ep["rewards"], np.float32))
+                g.create_dataset("dones", data=np.asarray(ep["dones"], np.int64))
+                for k, v in ep["obs"].items():
+                    kw = {"compression": "lzf", "chunks": (1, *v.shape[1:])} if v.dtype == np.uint8 else {}
+                    g.create_dataset(f"obs/{k}", data=v, **kw)
+                for k, v in ep["signals"].items():
+                    g.create_dataset(f"datagen_info/subtask_term_signals/{k}", data=np.asarray(v, np.int64))
+                names.append(name)
+                ok.append(bool(ep["success"]))
+                total += T
+            data.attrs["total"] = total
+            data.attrs["env_args"] = json.dumps({**env_args, "suite_version": SUITE_VERSION})
+            good = [n for n, s in zip(names, ok) if s]
+            rng = np.random.default_rng(seed)
+            n_valid = int(round(valid_frac * len(good)))
+            valid = set(rng.choice(good, n_valid, replace=False).tolist()) if n_valid else set()
+            f.create_dataset("mask/train", data=np.array([n for n in good if n not in valid], dtype="S"))
+            f.create_dataset("mask/valid", data=np.array([n for n in good if n in valid], dtype="S"))
+            f.create_dataset("mask/failed", data=np.array([n for n, s in zip(names, ok) if not s], dtype="S"))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def demo_sort_key(name):
+    return int(name.split("_")[-1]) if name.split("_")[-1].isdigit() else name
+
+
+def check_layout(f, path="dataset"):
+    """Raise DataError (one sentence, with what to do) unless `f` is a robomimic-layout file."""
+    if "data" not in f:
+        raise DataError(f"{path} has no 'data' group, so it is not a robomimic/MimicGen dataset; "
+                        f"make one with `python 01_data.py collect --task coffee`.")
+    demos = [k for k in f["data"].keys() if k.startswith("demo")]
+    if not demos:
+        raise DataError(f"{path} has no data/demo_* groups; re-run collection.")
+    if "env_args" not in f["data"].attrs:
+        raise DataError(f"{path}: data.attrs['env_args'] is missing; re-run collection "
+                        f"(robomimic files carry the env description there).")
+    for d in demos:
+        g = f["data"][d]
+        for need in ("actions", "states", "obs"):
+            if need not in g:
+                raise DataError(f"{path}: data/{d} has no '{need}'; the file is incomplete or not "
+                                f"in robomimic layout, re-run collection.")
+        T = g["actions"].shape[0]
+        if g["actions"].ndim != 2 or g["actions"].shape[1] != 7:
+            raise DataError(f"{path}: data/{d}/actions has shape {g['actions'].shape}, expected (T, 7) "
+                            f"OSC_POSE deltas.")
+        for k, v in g["obs"].items():
+            if v.shape[0] != T:
+                raise DataError(f"{path}: data/{d}/obs/{k} has {v.shape[0]} steps but actions has {T}; "
+                                f"the file is corrupt, re-run collection.")
+    return sorted(demos, key=demo_sort_key)
+
+
+# ============================================================================ 2. Reading
+def open_dataset(path):
+    """Open and check a dataset; a clear error if the file is missing or malformed."""
+    if not os.path.exists(path):
+        hint = ""
+        if os.path.exists(path + ".partial"):
+            hint = " (a .partial file is there: that collection was interrupted)"
+        raise DataError(f"no dataset at {path}{hint}; create it with "
+                        f"`python 01_data.py collect --task <task>`.")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise DataError(f"{path} is not a readable HDF5 file ({e}); delete it and re-run collection.")
+    try:
+        check_layout(f, path)
+    except DataError:
+        f.close()
+        raise
+    return f
+
+
+def masks(f):
+    """{'train': [...], 'valid': [...]}: stored masks, or derived for files without them."""
+    demos = check_layout(f)
+    if "mask" in f and "train" in f["mask"]:
+        out = {k: sorted([n.decode() if isinstance(n, bytes) else n for n in f["mask"][k][()]],
+                         key=demo_sort_key) for k in f["mask"].keys()}
+        out.setdefault("valid", [])
+        return out
+    # A MimicGen core file has no mask: every demo trains, the last 10% also validate.
+    n_valid = max(1, len(demos) // 10) if len(demos) > 1 else 0
+    return {"train": demos[:len(demos) - n_valid], "valid": demos[len(demos) - n_valid:]}
+
+
+def env_args(f):
+    return json.loads(f["data"].attrs["env_args"])
+
+
+def load_demo(f, name, keys=None):
+    """One demo as plain arrays: obs (only `keys` if given), actions, states, rewards, dones,
+    signals, model_file, success. Rewards/dones missing from a real MimicGen file are derived
+    (sparse reward 1 at the final step of a successful demo; done at the final step)."""
+    g = f["data"][name]
+    T = g["actions"].shape[0]
+    obs_keys = list(g["obs"].keys()) if keys is None else keys
+    missing = [k for k in obs_keys if k not in g["obs"]]
+    if missing:
+        raise DataError(f"data/{name}/obs lacks {missing}; the file has {list(g['obs'].keys())} "
+                        f"(collect with --images for image keys).")
+    success = int(g.attrs.get("success", 1))
+    rewards = g["rewards"][()] if "rewards" in g else np.eye(1, T, T - 1)[0] * success
+    dones = g["dones"][()] if "dones" in g else np.eye(1, T, T - 1, dtype=np.int64)[0]
+    sig = g.get("datagen_info/subtask_term_signals")
+    model_file = g.attrs.get("model_file", "")
+    return {
+        "obs": {k: g["obs"][k][()] for k in obs_keys},
+        "actions": g["actions"][()].astype(np.float32),
+        "states": g["states"][()],
+        "rewards": np.asarray(rewards, np.float32),
+        "dones": np.asarray(dones, np.int64),
+        "signals": {k: sig[k][()] for k in sig.keys()} if sig is not None else {},
+        "model_file": model_file.decode() if isinstance(model_file, bytes) else model_file,
+        "success": success,
+    }
+
+
+def load_demos(path, keys=None, split="train"):
+    """{name: demo dict} for a split ('train', 'valid', 'all')."""
+    with open_dataset(path) as f:
+        names = check_layout(f, path) if split == "all" else masks(f)[split]
+        return {n: load_demo(f, n, keys) for n in names}
+
+
+# ============================================================================ 3. Collection
+def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
+    """Run the task's scripted expert once from the initial state that `seed` draws.
+
+    Returns the episode as arrays: obs_t / states_t are recorded *before* action a_t, as
+    robomimic does; subtask signals are the plan predicates evaluated after each step.
+    """
+    import tasks
+    Env, Expert = tasks.get(task)
+    if env is None:
+        env = Env(use_camera_obs=images, camera_size=camera_size)
+    env.rng = np.random.default_rng([seed, 0])      # the env's reset draws (objects, joints)
+    obs = env.reset()
+    expert = Expert(env, np.random.default_rng([seed, 1]), noise=noise)
+    keep = [k for k in obs if k.startswith("robot0_") and not k.endswith(("proprio-state", "joint_acc"))
+            and not k.endswith("_image")] + ["object"] + (IMAGE_KEYS if images else [])
+    rec = {k: [] for k in keep}
+    actions, states, rewards, signals = [], [], [], {s.name: [] for s in env.plan()}
+    success = False
+    for t in range(env.horizon):
+        a = expert.act()
+        if a is None:
+            break
+        for k in keep:
+            rec[k].append(np.array(obs[k]))
+        states.append(env.sim.get_state().flatten())
+        obs, r, done, info = env.step(a)
+        actions.append(a)
+        rewards.append(r)
+        for k, v in env.plan_signals().items():
+            signals[k].append(v)
+        success = bool(info["success"])
+        if done:
+            break
+    T = len(actions)
+    return {
+        "obs": {k: np.stack(v) for k, v in rec.items()},
+        "actions": np.array(actions, np.float32).reshape(T, 7),
+        "states": np.array(states),
+        "rewards": np.array(rewards, np.float32),
+        "dones": np.eye(1, T, T - 1, dtype=np.int64)[0],
+        "signals": {k: np.array(v, np.int64) for k, v in signals.items()},
+        "model_file": env.sim.model.get_xml(),
+        "success": success,
+        "seed": [seed, 0],
+    }, env
+
+
+_WORKER = {}
+
+
+def _worker_episode(job):
+    """Worker process entry: one episode; the env is built once per process."""
+    task, seed, images, camera_size, noise = job
+    ep, _WORKER["env"] = run_episode(task, seed, images, camera_size, noise, env=_WORKER.get("env"))
+    return ep
+
+
+def collect(args):
+    """Run episodes (seed, 0), (seed, 1), ... until `n` succeed; write them to one file."""
+    import tasks
+    Env, _ = tasks.get(args.task)  # unknown task -> clear error before anything starts
+    out = args.out or os.path.join("data", f"{args.task}{'_image' if args.images else ''}.hdf5")
+    env_args_ = Env.env_args_static(args.images, args.camera_size)
+    max_attempts = 3 * args.n + 10
+
+    def episodes():
+        kept = attempts = 0
+        bar = tqdm(total=args.n, desc=f"collect {args.task}", unit="demo")
+        pool = mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else None
+        try:
+            while kept < args.n and attempts < max_attempts:
+                batch = [(args.task, args.seed * 1_000_003 + attempts + i, args.images,
+                          args.camera_size, args.noise)
+                         for i in range(min(max(2 * args.workers, 1), max_attempts - attempts))]
+                attempts += len(batch)
+                results = pool.imap(_worker_episode, batch) if pool else map(_worker_episode, batch)
+                for ep in results:
+                    if kept >= args.n:
+                        break
+                    if ep["success"]:
+                        kept += 1
+                        bar.update(1)
+                    bar.set_postfix(attempts=attempts, success_rate=f"{kept / attempts:.2f}")
+                    if ep["success"] or args.keep_failures:
+                        yield ep
+        finally:
+            bar.close()
+            if pool:
+                pool.terminate()
+        if kept < args.n:
+            print(f"warning: only {kept} of {args.n} demos succeeded in {attempts} attempts", file=sys.stderr)
+
+    t0 = time.time()
+    write_dataset(out, episodes(), env_args_, args.valid_frac, args.seed)
+    print(f"wrote {out} in {time.time() - t0:.0f} s")
+    return out
+
+
+# ============================================================================ 4. Training data
+def normalization_stats(demos, keys, std_floor=0.1):
+    """Per-dimension mean and std over all steps; std floored (DESIGN.md section 7:
+    near-constant dimensions, e.g. the quaternion of an object at rest, otherwise blow up
+    the moment a rollout drifts)."""
+    stats = {}
+    for k in keys:
+        x = np.concatenate([d["obs"][k].reshape(len(d["actions"]), -1) for d in demos.values()])
+        stats[k] = {"mean": x.mean(0), "std": np.maximum(x.std(0), std_floor)}
+    return stats
+
+
+class SequenceDataset:
+    """Length-`seq_len` windows over all demos, padded at episode ends as robomimic pads.
+
+    robomimic's SequenceDataset with pad_seq_length=True has one window per step t of a
+    demo, covering t .. t+seq_len-1; steps past the end repeat the last frame and get
+    pad_mask 0. Arrays live in one (N, D) block so a batch is a single fancy-index gather.
+    """
+
+    def __init__(self, demos, keys, seq_len=10, extra=None):
+        self.keys, self.seq_len = keys, seq_len
+        names = list(demos)
+        lengths = np.array([len(demos[n]["actions"]) for n in names])
+        self.demo_start = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        self.demo_end = self.demo_start + lengths - 1                       # last valid row
+        self.index_demo = np.repeat(np.arange(len(names)), lengths)         # (N,)
+        self.arrays = {k: np.concatenate([demos[n]["obs"][k] for n in names]) for k in keys}
+        self.arrays["actions"] = np.concatenate([demos[n]["actions"] for n in names])
+        for k, per_demo in (extra or {}).items():                           # e.g. subgoal indices
+            self.arrays[k] = np.concatenate([per_demo[n] for n in names])
+        self.names = names
+
+    def __len__(self):
+        return len(self.index_demo)
+
+    def rows(self, starts):
+        """(B, seq_len) global row indices and the (B, seq_len) pad mask for window starts."""
+        starts = np.asarray(starts)
+        end = self.demo_end[self.index_demo[starts]]
+        raw = starts[:, None] + np.arange(self.seq_len)[None]
+        return np.minimum(raw, end[:, None]), (raw <= end[:, None])
+
+    def batch(self, starts):
+        """{key: (B, seq_len, ...)} plus 'pad_mask' (B, seq_len)."""
+        rows, mask = self.rows(starts)
+        out = {k: v[rows] for k, v in self.arrays.items()}
+        out["pad_mask"] = mask
+        return out
+
+    def __getitem__(self, i):
+        return {k: v[0] for k, v in self.batch([i]).items()}
+
+
+# ============================================================================ 5. Replay
+def reset_to(env, state, model_file=None):
+    """Reset an env to a stored flattened MuJoCo state (rebuilding it from `model_file`
+    first if given) and return the observation there."""
+    if model_file:
+        env.reset_from_xml_string(model_file)
+    env.sim.set_state_from_flattened(np.asarray(state))
+    env.sim.forward()
+    return env._get_observations(force_update=True)
+
+
+def env_from_file(f, images=None):
+    """Build the task env a dataset was made with."""
+    import tasks
+    a = env_args(f)
+    name = a.get("task") or a["env_name"]
+    kw = a.get("env_kwargs", {})
+    use_images = kw.get("use_camera_obs", False) if images is None else images
+    return tasks.make(name, use_camera_obs=use_images, camera_size=kw.get("camera_heights", 84))
+
+
+# ============================================================================ 6. Summary
+def info(path):
+    """Print a dataset summary; raise DataError on layout problems."""
+    with open_dataset(path) as f:
+        demos = check_layout(f, path)
+        a = env_args(f)
+        m = masks(f)
+        g0 = f["data"][demos[0]]
+        lengths = np.array([f["data"][d]["actions"].shape[0] for d in demos])
+        succ = np.array([int(f["data"][d].attrs.get("success", 1)) for d in demos])
+        acts = np.concatenate([f["data"][d]["actions"][()] for d in demos])
+        print(f"{path}")
+        print(f"  env           {a.get('env_name')}  ({a.get('suite_version', 'unknown suite')})")
+        print(f"  demos         {len(demos)}   samples {int(f['data'].attrs.get('total', lengths.sum()))}")
+        print(f"  length        mean {lengths.mean():.1f}  min {lengths.min()}  max {lengths.max()}")
+        print(f"  success rate  {succ.mean():.3f}")
+        print(f"  masks         " + "  ".join(f"{k}: {len(v)}" for k, v in m.items())
+              + ("" if "mask" in f else "  (derived: file has no mask group)"))
+        print(f"  actions       min {np.round(acts.min(0).astype(float), 2).tolist()}  max {np.round(acts.max(0).astype(float), 2).tolist()}")
+        print(f"  states        {g0['states'].shape[1]} values per step")
+        print("  obs")
+        for k, v in g0["obs"].items():
+            print(f"    {k:28s} {str(v.shape[1:]):14s} {v.dtype}")
+        sig = g0.get("datagen_info/subtask_term_signals")
+        if sig is not None:
+            first = {k: int(np.argmax(sig[k][()])) if sig[k][()].any() else None for k in sig}
+            print(f"  subtask signals (demo 0, first step set): {first}")
+        if (np.abs(acts) > 1 + 1e-6).any():
+            raise DataError(f"{path}: actions leave [-1, 1]; these are not normalised OSC deltas.")
+
+
+def parse(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("command", choices=["collect", "info"])
+    p.add_argument("file", nargs="?", default="", help="dataset path for `info`")
+    for name, f in Args.__dataclass_fields__.items():
+        if name in ("command", "file"):
+            continue
+        flag = "--" + name.replace("_", "-")
+        if f.type is bool or f.type == "bool":
+            p.add_argument(flag, action="store_true", help=_doc(name))
+        else:
+            p.add_argument(flag, type=type(f.default), default=f.default, help=_doc(name))
+    return Args(**vars(p.parse_args(argv)))
+
+
+def _doc(name):
+    """The docstring line under a dataclass field (CleanRL's --help convention)."""
+    import inspect
+    src = inspect.getsource(Args).splitlines()
+    for i, line in enumerate(src):
+        if line.strip().startswith(name + ":"):
+            return src[i + 1].strip().strip('"')
+    return ""
+
+
+def main(args):
+    if args.command == "collect":
+        return collect(args)
+    if not args.file:
+        raise DataError("`info` needs a dataset path, e.g. `python 01_data.py info data/coffee.hdf5`.")
+    info(args.file)
+
+
+if __name__ == "__main__":
+    try:
+        main(parse())
+    except (DataError, KeyError) as e:
+        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
+        sys.exit(2)
