@@ -8,6 +8,8 @@ import importlib
 # name -> (module, env class, expert class)
 _REGISTRY = {
     "coffee": ("tasks.coffee", "Coffee", "CoffeeExpert"),
+    "threading": ("tasks.needle_threading", "Threading", "ThreadingExpert"),
+    "three_piece_assembly": ("tasks.three_piece_assembly", "ThreePieceAssembly", "ThreePieceAssemblyExpert"),
 }
 
 
