@@ -1,0 +1,198 @@
+"""01_data.py: layout round trip, real-MimicGen layout, batches, stats, replay, errors."""
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+
+def fake_episode(rng, T, success=True):
+    return {
+        "obs": {"object": rng.normal(size=(T, 5)), "robot0_eef_pos": rng.normal(size=(T, 3)),
+                "agentview_image": rng.integers(0, 255, (T, 8, 8, 3), dtype=np.uint8)},
+        "actions": rng.uniform(-1, 1, (T, 7)).astype(np.float32),
+        "states": rng.normal(size=(T, 11)),
+        "rewards": np.eye(1, T, T - 1)[0] * success,
+        "dones": np.eye(1, T, T - 1, dtype=np.int64)[0],
+        "signals": {"grasp": (np.arange(T) > T // 2).astype(np.int64)},
+        "model_file": "<mujoco/>", "success": success, "seed": [0, 0],
+    }
+
+
+def test_layout_round_trip(D, tmp_path):
+    rng = np.random.default_rng(0)
+    eps = [fake_episode(rng, T, s) for T, s in ((12, True), (7, True), (9, False), (15, True))]
+    path = str(tmp_path / "x.hdf5")
+    D.write_dataset(path, iter(eps), {"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}}, valid_frac=0.34)
+    with h5py.File(path, "r") as f:
+        assert f["data"].attrs["total"] == 12 + 7 + 9 + 15
+        assert json.loads(f["data"].attrs["env_args"])["env_name"] == "Coffee_D0"
+        assert f["data/demo_1"].attrs["num_samples"] == 7
+        assert f["data/demo_1"].attrs["model_file"] == "<mujoco/>"
+        assert f["data/demo_0/datagen_info/subtask_term_signals/grasp"].shape == (12,)
+        m = D.masks(f)
+    assert sorted(m["train"] + m["valid"]) == ["demo_0", "demo_1", "demo_3"]  # failure not trained on
+    assert len(m["valid"]) == 1 and m["failed"] == ["demo_2"]
+    for i, ep in enumerate(eps):
+        with h5py.File(path, "r") as f:
+            d = D.load_demo(f, f"demo_{i}")
+        for k, v in ep["obs"].items():
+            np.testing.assert_array_equal(d["obs"][k], v)
+        np.testing.assert_array_equal(d["actions"], ep["actions"])
+        np.testing.assert_array_equal(d["states"], ep["states"])
+        np.testing.assert_array_equal(d["signals"]["grasp"], ep["signals"]["grasp"])
+        assert d["success"] == int(ep["success"])
+    assert not os.path.exists(path + ".partial")
+
+
+def test_interrupted_write_leaves_nothing(D, tmp_path):
+    path = str(tmp_path / "x.hdf5")
+    with open(path, "w") as f:
+        f.write("old")
+
+    def dying():
+        yield fake_episode(np.random.default_rng(0), 5)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        D.write_dataset(path, dying(), {"env_name": "x"})
+    assert open(path).read() == "old"            # the earlier file is untouched
+    assert not os.path.exists(path + ".partial")  # and no half-written file is left
+
+
+def make_mimicgen_core_file(path, lengths=(6, 4, 5)):
+    """A file as MimicGen's core datasets are: no next_obs, rewards, dones or mask."""
+    rng = np.random.default_rng(1)
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}})
+        data.attrs["total"] = sum(lengths)
+        for i, T in enumerate(lengths):
+            g = data.create_group(f"demo_{i}")
+            g.attrs["num_samples"] = T
+            g.attrs["model_file"] = "<mujoco/>"
+            g["actions"] = rng.uniform(-1, 1, (T, 7))
+            g["states"] = rng.normal(size=(T, 9))
+            for k, dim in (("object", 57), ("robot0_eef_pos", 3), ("robot0_eef_quat", 4), ("robot0_gripper_qpos", 2)):
+                g[f"obs/{k}"] = rng.normal(size=(T, dim))
+            g["datagen_info/subtask_term_signals/grasp"] = (np.arange(T) >= 2).astype(np.int64)
+    return lengths
+
+
+def test_real_mimicgen_core_layout_loads(D, tmp_path):
+    path = str(tmp_path / "core.hdf5")
+    lengths = make_mimicgen_core_file(path)
+    demos = D.load_demos(path, D.LOW_DIM_KEYS, split="all")
+    assert list(demos) == ["demo_0", "demo_1", "demo_2"]
+    for (name, d), T in zip(demos.items(), lengths):
+        assert d["rewards"].tolist() == [0.0] * (T - 1) + [1.0]  # derived sparse reward
+        assert d["dones"].tolist() == [0] * (T - 1) + [1]
+        assert d["signals"]["grasp"][2] == 1
+    with D.open_dataset(path) as f:
+        m = D.masks(f)
+    assert m == {"train": ["demo_0", "demo_1"], "valid": ["demo_2"]}
+    seq = D.SequenceDataset(D.load_demos(path, D.LOW_DIM_KEYS, "train"), D.LOW_DIM_KEYS)
+    assert len(seq) == 6 + 4 and seq.batch([0, 9])["object"].shape == (2, 10, 57)
+
+
+def test_sequence_windows_pad_like_robomimic(D):
+    """Each step starts a window; steps past the end repeat the last frame (pad_mask 0)."""
+    rng = np.random.default_rng(2)
+    demos = {f"demo_{i}": {"obs": {"x": rng.normal(size=(T, 2))}, "actions": rng.normal(size=(T, 7))}
+             for i, T in enumerate((3, 12))}
+    seq = D.SequenceDataset(demos, ["x"], seq_len=10)
+    assert len(seq) == 15
+    for i in range(len(seq)):
+        d, t = (("demo_0", i) if i < 3 else ("demo_1", i - 3))
+        x = demos[d]["obs"]["x"]
+        want = np.stack([x[min(t + j, len(x) - 1)] for j in range(10)])   # independent loop
+        mask = np.array([t + j < len(x) for j in range(10)])
+        item = seq[i]
+        np.testing.assert_array_equal(item["x"], want)
+        np.testing.assert_array_equal(item["pad_mask"], mask)
+
+
+def test_normalization_stats(D):
+    x = np.array([[0.0, 5.0], [2.0, 5.0], [4.0, 5.0]])
+    st = D.normalization_stats({"d": {"obs": {"k": x}, "actions": np.zeros((3, 7))}}, ["k"], std_floor=0.1)
+    np.testing.assert_allclose(st["k"]["mean"], [2.0, 5.0])
+    np.testing.assert_allclose(st["k"]["std"], [np.sqrt(8 / 3), 0.1])  # constant dim floored
+
+
+def test_replay_reproduces_stored_observations(D, coffee_file):
+    path, _ = coffee_file
+    with D.open_dataset(path) as f:
+        env = D.env_from_file(f)
+        for name in ("demo_0", "demo_1"):
+            d = D.load_demo(f, name)
+            D.reset_to(env, d["states"][0], d["model_file"])
+            for t in range(0, len(d["actions"]), 9):
+                o = D.reset_to(env, d["states"][t])
+                for k in D.LOW_DIM_KEYS:
+                    np.testing.assert_allclose(o[k], d["obs"][k][t], atol=1e-6, rtol=0, err_msg=f"{name} {k} t={t}")
+
+
+def test_coffee_object_vector_layout(D, coffee_file):
+    """57 values as MimicGen's Coffee; the relative position is the eef-frame position."""
+    import robosuite.utils.transform_utils as T
+    _, eps = coffee_file
+    obs = eps[0]["obs"]
+    assert obs["object"].shape[1] == 57
+    t = 30
+    pod_pos, pod_rel = obs["object"][t, 0:3], obs["object"][t, 7:10]
+    R = T.quat2mat(obs["robot0_eef_quat"][t])
+    np.testing.assert_allclose(R.T @ (pod_pos - obs["robot0_eef_pos"][t]), pod_rel, atol=1e-5)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "01_data.py"), *args], cwd=ROOT,
+                          capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+
+
+def test_errors_are_one_clear_sentence(D, tmp_path):
+    with pytest.raises(D.DataError, match="collect"):
+        D.open_dataset(str(tmp_path / "missing.hdf5"))
+    bad = str(tmp_path / "bad.hdf5")
+    with h5py.File(bad, "w") as f:
+        f["something"] = np.zeros(3)
+    with pytest.raises(D.DataError, match="no 'data' group"):
+        D.open_dataset(bad)
+    with h5py.File(bad, "w") as f:
+        f.create_group("data").attrs["env_args"] = "{}"
+        f["data/demo_0/actions"] = np.zeros((4, 6))
+        f["data/demo_0/states"] = np.zeros((4, 3))
+        f["data/demo_0/obs/object"] = np.zeros((4, 3))
+    with pytest.raises(D.DataError, match=r"expected \(T, 7\)"):
+        D.open_dataset(bad)
+    import tasks
+    with pytest.raises(KeyError, match="choose one of: coffee"):
+        tasks.get("espresso")
+    r = run_cli("info", str(tmp_path / "missing.hdf5"))
+    assert r.returncode == 2 and "no dataset at" in r.stderr and "Traceback" not in r.stderr
+    r = run_cli("collect", "--task", "espresso", "--n", "1")
+    assert r.returncode == 2 and "unknown task" in r.stderr
+
+
+def test_collect_cli_workers_match_in_process(D, tmp_path):
+    out = str(tmp_path / "t.hdf5")
+    r = run_cli("collect", "--task", "threading", "--n", "2", "--workers", "2", "--out", out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = run_cli("info", out)
+    assert r.returncode == 0 and "demos         2" in r.stdout
+    ep, _ = D.run_episode("threading", 0)   # episode 0 of --seed 0, run in this process
+    with D.open_dataset(out) as f:
+        np.testing.assert_array_equal(D.load_demo(f, "demo_0")["actions"], ep["actions"])
+
+
+def test_image_observations(D):
+    import tasks
+    env = tasks.make("threading", use_camera_obs=True, camera_size=84)
+    env.rng = np.random.default_rng(0)
+    obs = env.reset()
+    for k in D.IMAGE_KEYS:
+        assert obs[k].shape == (84, 84, 3) and obs[k].dtype == np.uint8 and obs[k].std() > 5
