@@ -151,6 +151,10 @@ class TableTask(ManipulationEnv):
                              for k in ("left_fingerpad", "right_fingerpad")]
 
     def _reset_internal(self):
+        if self.fast_render and self.sim._render_context_offscreen is None:
+            # DESIGN.md 7 fast frames: no multisampling in the offscreen buffer (set before
+            # robosuite creates the render context below)
+            self.sim.model._model.vis.quality.offsamples = 0
         super()._reset_internal()
         if not self.deterministic_reset:
             self._place_objects()
@@ -159,6 +163,7 @@ class TableTask(ManipulationEnv):
         ctx = self.sim._render_context_offscreen
         if ctx is not None and self.fast_render:
             # DESIGN.md 7: shadows and reflections off, about 2x faster 84x84 frames on llvmpipe
+            # (with multisampling off, about 3x)
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
 

@@ -1,0 +1,90 @@
+"""Env stepping speed of each task next to robosuite's own Lift, measured in the same run.
+
+    MUJOCO_GL=egl python bench/env_speed.py [--steps 300] [--image-steps 100] [--tasks coffee]
+
+For each task: env steps/s replaying its scripted expert's actions (no images), the same
+with both 84x84 cameras (this project's render path: shadows and reflections off), and
+the raw `mj_step` ceiling of the same model (substeps/s / 25). References, same run:
+robosuite Lift (Panda, OSC, 20 Hz, random actions) without images, and Lift with both
+84x84 cameras through robosuite's default render path. Prints ratios; asserts nothing.
+Targets (issue 2): task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path.
+"""
+import argparse
+import importlib
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import robosuite  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import tasks  # noqa: E402
+
+D = importlib.import_module("01_data")
+
+
+def rate(env, actions, n, rounds=3):
+    """Best of `rounds` runs of n env steps (steps/s; reset time excluded). The best run
+    is the one least disturbed by other work on a shared machine."""
+    return max(_rate(env, actions, n) for _ in range(rounds))
+
+
+def _rate(env, actions, n):
+    env.reset()
+    for a in actions[:5]:
+        env.step(a)  # warm-up (numba JIT in robosuite's controllers)
+    total, done_steps, i = 0.0, 0, 0
+    env.reset()
+    while done_steps < n:
+        t0 = time.perf_counter()
+        _, _, done, _ = env.step(actions[i % len(actions)])
+        total += time.perf_counter() - t0
+        done_steps, i = done_steps + 1, i + 1
+        if done:
+            env.reset()
+            i = 0
+    return n / total
+
+
+def mj_ceiling(model, n=5000):
+    data = mujoco.MjData(model)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(model, data)
+    return n / (time.perf_counter() - t0) / 25  # 25 substeps of 2 ms per 20 Hz env step
+
+
+def lift(cameras):
+    kw = dict(camera_names=["agentview", "robot0_eye_in_hand"], camera_heights=84, camera_widths=84) if cameras else {}
+    return robosuite.make("Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=cameras,
+                          use_camera_obs=cameras, control_freq=20, horizon=10_000, ignore_done=True,
+                          hard_reset=False, **kw)
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser()
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--image-steps", type=int, default=100)
+    p.add_argument("--tasks", nargs="*", default=tasks.names())
+    a = p.parse_args()
+    rng = np.random.default_rng(0)
+    rand = rng.uniform(-1, 1, (500, 7))
+    lift_env = lift(False)
+    lift_rate = rate(lift_env, rand, a.steps)
+    lift_mj = mj_ceiling(lift_env.sim.model._model)
+    lift_cam = rate(lift(True), rand, a.image_steps)
+    print(f"{'robosuite Lift':22s} {lift_rate:7.1f} steps/s   cameras(default path) {lift_cam:6.1f}   "
+          f"mj_step ceiling {lift_mj:7.0f}", flush=True)
+    for name in a.tasks:
+        ep, env = D.run_episode(name, 0)
+        acts = ep["actions"]
+        r = rate(env, acts, a.steps)
+        lift_rate = max(lift_rate, rate(lift_env, rand, a.steps, rounds=1))  # re-measured beside each task
+        ceil = mj_ceiling(env.sim.model._model)
+        cam = rate(tasks.make(name, use_camera_obs=True, camera_size=84), acts, a.image_steps)
+        print(f"{name:22s} {r:7.1f} steps/s ({r / lift_rate:4.2f}x Lift)   cameras {cam:6.1f} "
+              f"({cam / lift_cam:4.2f}x Lift default cameras)   mj_step ceiling {ceil:7.0f} "
+              f"({r / ceil:4.2f} of it)", flush=True)
