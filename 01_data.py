@@ -15,8 +15,8 @@ Sections
   6. Summary     `info`
 
 Run
-  python 01_data.py collect --task coffee --n 20          # ~40 s on 2 cores -> data/coffee.hdf5
-  python 01_data.py collect --task coffee --n 20 --images # + 84x84 agentview / wrist frames
+  python 01_data.py collect --task coffee --n 20 --workers 2   # ~25 s on 2 cores -> data/coffee.hdf5
+  python 01_data.py collect --task coffee --n 20 --images      # + 84x84 agentview / wrist frames, ~4 min
   python 01_data.py info data/coffee.hdf5                 # demos, lengths, keys, masks, checks
 
 Imports tasks/; imported by 02_subgoals.py and later chapters
@@ -100,8 +100,13 @@ def write_dataset(path, episodes, env_args, valid_frac=0.1, seed=0):
                 for k, v in ep["obs"].items():
                     kw = {"compression": "lzf", "chunks": (1, *v.shape[1:])} if v.dtype == np.uint8 else {}
                     g.create_dataset(f"obs/{k}", data=v, **kw)
+                # track_order keeps the plan's order (HDF5 would list the steps alphabetically)
+                sg = g.create_group("datagen_info", track_order=True).create_group(
+                    "subtask_term_signals", track_order=True)
                 for k, v in ep["signals"].items():
-                    g.create_dataset(f"datagen_info/subtask_term_signals/{k}", data=np.asarray(v, np.int64))
+                    sg.create_dataset(k, data=np.asarray(v, np.int64))
+                if ep.get("plan"):
+                    sg.attrs["plan"] = json.dumps(ep["plan"])  # [[step name, sentence], ...]
                 names.append(name)
                 ok.append(bool(ep["success"]))
                 total += T
@@ -207,13 +212,15 @@ def load_demo(f, name, keys=None):
     dones = g["dones"][()] if "dones" in g else np.eye(1, T, T - 1, dtype=np.int64)[0]
     sig = g.get("datagen_info/subtask_term_signals")
     model_file = g.attrs.get("model_file", "")
+    plan = json.loads(sig.attrs["plan"]) if sig is not None and "plan" in sig.attrs else None
     return {
         "obs": {k: g["obs"][k][()] for k in obs_keys},
         "actions": g["actions"][()].astype(np.float32),
         "states": g["states"][()],
         "rewards": np.asarray(rewards, np.float32),
         "dones": np.asarray(dones, np.int64),
-        "signals": {k: sig[k][()] for k in sig.keys()} if sig is not None else {},
+        "signals": {k: sig[k][()] for k in sig.keys()} if sig is not None else {},  # plan order
+        "plan": plan,  # [[step name, sentence], ...] where the file records it
         "model_file": model_file.decode() if isinstance(model_file, bytes) else model_file,
         "success": success,
     }
@@ -270,6 +277,7 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
         "signals": {k: np.array(v, np.int64) for k, v in signals.items()},
         "model_file": env.sim.model.get_xml(),
         "success": success,
+        "plan": [[s.name, s.text] for s in env.plan()],
         "seed": [seed, 0],
     }, env
 

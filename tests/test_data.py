@@ -196,3 +196,15 @@ def test_image_observations(D):
     obs = env.reset()
     for k in D.IMAGE_KEYS:
         assert obs[k].shape == (84, 84, 3) and obs[k].dtype == np.uint8 and obs[k].std() > 5
+
+
+def test_signals_keep_plan_order(D, tmp_path):
+    """HDF5 lists keys alphabetically; the writer keeps the language plan's order."""
+    ep = fake_episode(np.random.default_rng(0), 6)
+    ep["signals"] = {"insert_2": np.zeros(6, np.int64), "grasp_1": np.ones(6, np.int64)}
+    ep["plan"] = [["insert_2", "b"], ["grasp_1", "a"]]
+    path = str(tmp_path / "x.hdf5")
+    D.write_dataset(path, [ep], {"env_name": "x"})
+    with h5py.File(path, "r") as f:
+        d = D.load_demo(f, "demo_0")
+    assert list(d["signals"]) == ["insert_2", "grasp_1"] and d["plan"] == ep["plan"]
