@@ -10,6 +10,7 @@ _REGISTRY = {
     "coffee": ("tasks.coffee", "Coffee", "CoffeeExpert"),
     "threading": ("tasks.needle_threading", "Threading", "ThreadingExpert"),
     "three_piece_assembly": ("tasks.three_piece_assembly", "ThreePieceAssembly", "ThreePieceAssemblyExpert"),
+    "mug_cleanup": ("tasks.mug_cleanup", "MugCleanup", "MugCleanupExpert"),
 }
 
 
