@@ -11,6 +11,7 @@ _REGISTRY = {
     "threading": ("tasks.needle_threading", "Threading", "ThreadingExpert"),
     "three_piece_assembly": ("tasks.three_piece_assembly", "ThreePieceAssembly", "ThreePieceAssemblyExpert"),
     "mug_cleanup": ("tasks.mug_cleanup", "MugCleanup", "MugCleanupExpert"),
+    "hammer_cleanup": ("tasks.hammer_cleanup", "HammerCleanup", "HammerCleanupExpert"),
 }
 
 

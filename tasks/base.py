@@ -386,9 +386,44 @@ class Expert:
                 return
             yield self.servo(p, Rt, grip, vmax=vmax)
 
+    def approach(self, target, R, clearance=0.07, phase="reach"):
+        """Go to `clearance` above a target without sweeping low across the scene: rise to
+        the higher of here and the hover height, cross over at that height, then drop."""
+        up = np.array([0, 0, 1.0])
+        p = target() if callable(target) else np.asarray(target)
+        z = max(self.env.eef_pos[2], p[2] + clearance)
+        T = target if callable(target) else (lambda: p)
+        yield from self.move(lambda: T() * [1, 1, 0] + [0, 0, z], R, tol=0.015, phase=phase)
+        yield from self.move(lambda: T() + up * clearance, R, tol=0.01, phase=phase)
+
     def hold(self, target, R=None, grip=-1.0, steps=8, fine=False):
         """Stay at a pose for a few steps (closing or opening the gripper)."""
         self.noise_scale = 0.25 if fine else 1.0
         for _ in range(steps):
             p = target() if callable(target) else target
             yield self.servo(p, R() if callable(R) else R, grip)
+
+    def place(self, key, spot, half_h, lift_z, R=None, release_above=0.008):
+        """Carry a held object (origin `half_h` above its bottom) up to `lift_z`, over
+        `spot()` (where its bottom centre should go), lower it until its bottom is
+        `release_above` over the spot, and let go. `R` (callable) may turn it on the way.
+        Gives up (returns) if the object has slipped out of the gripper."""
+        env = self.env
+        up = np.array([0, 0, 1.0])
+        R = R or (lambda: env.eef_mat)
+        body = f"{key}_main"
+        eef_for = lambda target: env.eef_pos + (target - env.body_pos(body))
+        phases = [
+            (lambda: env.eef_pos * [1, 1, 0] + [0, 0, lift_z], dict(tol=0.02, phase="lift")),
+            (lambda: eef_for(spot()) * [1, 1, 0] + [0, 0, lift_z], dict(tol=0.01, phase="carry")),
+            (lambda: eef_for(spot() + up * (half_h + 0.03)), dict(tol=0.008, phase="descend")),
+            (lambda: eef_for(spot() + up * (half_h + release_above)),
+             dict(tol=0.004, vmax=0.4, fine=True, max_steps=60, phase="lower")),
+        ]
+        for target, kw in phases:
+            yield from self.move(target, R, grip=1.0, **kw)
+            if not env.grasped(key):
+                return
+        yield from self.hold(lambda: env.eef_pos, lambda: env.eef_mat, grip=-1.0, steps=8, fine=True)
+        yield from self.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, lift_z], lambda: env.eef_mat, tol=0.02,
+                             phase="rise")

@@ -94,7 +94,7 @@ def open_drawer(expert, R, distance):
     """Grasp the handle from the top, pull it `distance` along the opening direction, let go."""
     env = expert.env
     up = np.array([0, 0, 1.0])
-    yield from expert.move(lambda: env.handle_pos() + up * 0.06, R, tol=0.01, phase="reach handle")
+    yield from expert.approach(env.handle_pos, R, 0.06, phase="reach handle")
     yield from expert.move(lambda: env.handle_pos() + up * 0.004, R, tol=0.004, vmax=0.5, fine=True,
                            phase="descend handle")
     yield from expert.hold(lambda: env.handle_pos() + up * 0.004, R, grip=1.0, steps=8, fine=True)
@@ -107,14 +107,14 @@ def open_drawer(expert, R, distance):
         yield expert.servo(env.handle_pos() + up * 0.004 + env.open_dir() * min(remaining, 0.04), R,
                            grip=1.0, vmax=0.6)
     yield from expert.hold(lambda: env.eef_pos, R, grip=-1.0, steps=6, fine=True)
-    yield from expert.move(lambda: env.eef_pos + up * (env.handle_pos()[2] + 0.08 - env.eef_pos[2]), R, tol=0.015)
+    yield from expert.move(lambda: env.eef_pos + up * (env.handle_pos()[2] + 0.12 - env.eef_pos[2]), R, tol=0.015)
 
 
 def close_drawer(expert, R):
     """Grasp the handle and push the drawer shut, then let go and rise."""
     env = expert.env
     up = np.array([0, 0, 1.0])
-    yield from expert.move(lambda: env.handle_pos() + up * 0.06, R, tol=0.01, phase="reach handle")
+    yield from expert.approach(env.handle_pos, R, 0.06, phase="reach handle")
     yield from expert.move(lambda: env.handle_pos() + up * 0.004, R, tol=0.004, vmax=0.5, fine=True)
     yield from expert.hold(lambda: env.handle_pos() + up * 0.004, R, grip=1.0, steps=8, fine=True)
     for _ in range(120):
@@ -124,4 +124,4 @@ def close_drawer(expert, R):
         yield expert.servo(env.handle_pos() + up * 0.004 - env.open_dir() * min(-env.slide() + 0.01, 0.04), R,
                            grip=1.0, vmax=0.6)
     yield from expert.hold(lambda: env.eef_pos, R, grip=-1.0, steps=6, fine=True)
-    yield from expert.move(lambda: env.eef_pos + up * (env.handle_pos()[2] + 0.1 - env.eef_pos[2]), R, tol=0.015)
+    yield from expert.move(lambda: env.eef_pos + up * (env.handle_pos()[2] + 0.12 - env.eef_pos[2]), R, tol=0.015)

@@ -78,27 +78,10 @@ def rim_grasp(expert, key, yaw_of_handle):
     r_mid = (MUG_R_IN + MUG_R_OUT) / 2
     rim = lambda: env.body_pos(f"{key}_main") + [r_mid * np.cos(alpha), r_mid * np.sin(alpha), MUG_HH - 0.012]
     up = np.array([0, 0, 1.0])
-    yield from expert.move(lambda: rim() + up * 0.07, R, tol=0.01, phase="reach mug")
+    yield from expert.approach(rim, R, 0.07, phase="reach mug")
     yield from expert.move(rim, R, tol=0.004, vmax=0.5, fine=True, phase="descend mug")
     yield from expert.hold(rim, R, grip=1.0, steps=10)
     return R
-
-
-def place_on(expert, key, spot, lift_z, release_above=0.008):
-    """Carry a held object so its centre is over `spot()` (its bottom-centre target), lower
-    it until its bottom is `release_above` over the spot, and let go."""
-    env = expert.env
-    up = np.array([0, 0, 1.0])
-    R = lambda: env.eef_mat
-    yield from expert.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, lift_z], R, grip=1.0, tol=0.02, phase="lift")
-    eef_for = lambda target: env.eef_pos + (target - env.body_pos(f"{key}_main"))
-    over = lambda: eef_for(spot()) * [1, 1, 0] + [0, 0, lift_z]
-    yield from expert.move(over, R, grip=1.0, tol=0.01, phase="carry")
-    yield from expert.move(lambda: eef_for(spot() + up * (MUG_HH + 0.03)), R, grip=1.0, tol=0.008, phase="descend")
-    yield from expert.move(lambda: eef_for(spot() + up * (MUG_HH + release_above)), R, grip=1.0, tol=0.004,
-                           vmax=0.4, fine=True, max_steps=60, phase="lower")
-    yield from expert.hold(lambda: env.eef_pos, R, grip=-1.0, steps=8, fine=True)
-    yield from expert.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, lift_z], R, tol=0.02, phase="rise")
 
 
 class MugCleanupExpert(Expert):
@@ -108,5 +91,5 @@ class MugCleanupExpert(Expert):
         yield from open_drawer(self, R_handle, PULL)
         mug_yaw = np.arctan2(env.body_mat("mug_main")[1, 0], env.body_mat("mug_main")[0, 0])
         yield from rim_grasp(self, "mug", mug_yaw)
-        yield from place_on(self, "mug", lambda: env.drawer_bottom_pos(), lift_z=TABLE_TOP[2] + 0.22)
+        yield from self.place("mug", lambda: env.drawer_bottom_pos(), MUG_HH, lift_z=TABLE_TOP[2] + 0.22)
         yield from close_drawer(self, R_handle)
