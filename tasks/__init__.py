@@ -12,6 +12,7 @@ _REGISTRY = {
     "three_piece_assembly": ("tasks.three_piece_assembly", "ThreePieceAssembly", "ThreePieceAssemblyExpert"),
     "mug_cleanup": ("tasks.mug_cleanup", "MugCleanup", "MugCleanupExpert"),
     "hammer_cleanup": ("tasks.hammer_cleanup", "HammerCleanup", "HammerCleanupExpert"),
+    "coffee_preparation": ("tasks.coffee_preparation", "CoffeePreparation", "CoffeePreparationExpert"),
 }
 
 

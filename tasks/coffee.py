@@ -24,6 +24,7 @@ HOLDER_XYZ = np.array([0.0, 0.06, 0.212])  # holder centre, machine frame (top a
 FLOOR_T = 0.003
 HINGE_YZ = (-0.005, 0.245)
 LID_HALF = (0.036, 0.05, 0.006)
+TAB_HALF = (0.018, 0.014, 0.004)      # optional lift tab on the lid's front edge
 LID_OPEN = 2 * np.pi / 3              # reset open at 2pi/3
 LID_CLOSED_TOL = np.deg2rad(15)       # success: hinge angle < 15 deg
 INSERT_Z_TOL = 0.02                   # MimicGen "insertion" metric: bottom within 2 cm of floor
@@ -33,12 +34,17 @@ POD_X, POD_Y = (-0.13, -0.07), (0.17, 0.23)
 GREY, DARK, RED = (0.6, 0.6, 0.62, 1), (0.25, 0.25, 0.28, 1), (0.8, 0.15, 0.1, 1)
 
 
-def machine_xml():
-    """The coffee machine: fixed body with a hinged lid (primitive geometry)."""
+def machine_xml(base_front=0.11, lid_tab=False):
+    """The coffee machine: fixed body with a hinged lid (primitive geometry).
+
+    `base_front`: how far the base plate reaches in front (CoffeePreparation puts the mug
+    there); `lid_tab`: a small tab on the lid's front edge for the gripper to lift it by.
+    """
     hy, hz = HINGE_YZ
     hx, hyc, hzc = HOLDER_XYZ
+    tab = box("lid_tab", TAB_HALF, (0, LID_HALF[1] + TAB_HALF[1], 0), RED, density="400") if lid_tab else ""
     return f"""
-{box("base", (0.08, 0.11, 0.01), (0, 0.0, 0.01), DARK)}
+{box("base", (0.08, (0.11 + base_front) / 2, 0.01), (0, (base_front - 0.11) / 2, 0.01), DARK)}
 {box("body", (0.06, 0.04, 0.12), (0, -0.06, 0.12), GREY)}
 {box("arm", (0.02, 0.026, 0.01), (0, 0.005, hzc - HOLDER_HH + 0.01), GREY)}
 <body name="holder" pos="{hx} {hyc} {hzc}">
@@ -49,6 +55,7 @@ def machine_xml():
   <joint name="hinge" type="hinge" axis="1 0 0" pos="0 {-LID_HALF[1]} {-LID_HALF[2]}"
          range="0 {LID_OPEN}" limited="true" damping="0.02" armature="0.001"/>
   {box("lid", LID_HALF, (0, 0, 0), RED, density="400")}
+  {tab}
 </body>"""
 
 
@@ -98,6 +105,10 @@ class Coffee(TableTask):
         return self.pod_in_holder_xy() and floor - 1e-3 < bottom < floor + INSERT_Z_TOL
 
     def _check_success(self):
+        return self.coffee_done()
+
+    def coffee_done(self):
+        """Lid closed on a pod seated in the holder (MimicGen's Coffee criterion)."""
         floor = self.holder_pos()[2] - HOLDER_HH
         lid_bottom = self.body_pos("coffee_machine_lid")[2] - LID_HALF[2]
         pod = self.pod_pos()
@@ -108,51 +119,71 @@ class Coffee(TableTask):
         return [
             Step("grasp the coffee pod", lambda e: e.grasped("pod"), "grasp"),
             Step("insert the pod into the pod holder", lambda e: e.pod_inserted(), "insertion"),
-            Step("close the lid of the coffee machine", lambda e: e._check_success(), "lid"),
+            Step("close the lid of the coffee machine", lambda e: e.coffee_done(), "lid"),
         ]
+
+    machine_xy, machine_yaw = MACHINE_XY, MACHINE_YAW
 
     def machine_frame(self, p):
         """Machine-frame point -> world."""
-        return np.array([*MACHINE_XY, TABLE_TOP[2]]) + rotz(MACHINE_YAW) @ np.asarray(p)
+        return np.array([*self.machine_xy, TABLE_TOP[2]]) + rotz(self.machine_yaw) @ np.asarray(p)
+
+
+def grasp_pod(expert, R):
+    """Grasp the pod near its top (so the fingers clear the holder rim later)."""
+    env = expert.env
+    up = np.array([0, 0, 1.0])
+    grasp = lambda: env.pod_pos() + up * (POD_HH - 0.012)
+    yield from expert.approach(grasp, R, 0.08, phase="reach pod")
+    yield from expert.move(grasp, R, tol=0.004, vmax=0.5, phase="descend pod")
+    yield from expert.hold(grasp, R, grip=1.0, steps=10)
+
+
+def insert_pod(expert, R):
+    """Carry the held pod over the holder, line it up with feedback on the pod itself
+    (it may have slipped in the grasp), lower it part way in and let it drop."""
+    env = expert.env
+    rim = env.holder_pos()[2] + HOLDER_HH
+    yield from expert.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, rim + 0.10], R, grip=1.0, tol=0.02)
+
+    def over_holder(h):
+        off = env.pod_pos() - env.eef_pos
+        return np.array([*(env.holder_pos()[:2] - off[:2]), rim + h + POD_HH - off[2]])
+
+    yield from expert.move(lambda: over_holder(0.03), R, grip=1.0, tol=0.006, phase="over")
+    yield from expert.move(lambda: over_holder(0.01), R, grip=1.0, tol=0.0015, vmax=0.3,
+                           max_steps=60, fine=True, phase="align")
+    yield from expert.move(lambda: over_holder(-0.014), R, grip=1.0, tol=0.003, vmax=0.3,
+                           max_steps=40, fine=True, phase="lower")
+    yield from expert.hold(lambda: env.eef_pos, R, grip=-1.0, steps=8, fine=True)
+    yield from expert.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, rim + 0.10], R, tol=0.02)
+
+
+def close_lid(expert):
+    """Come in behind the open lid, push it over the top, then press it down."""
+    env = expert.env
+    R_push = rotz(env.machine_yaw + np.pi / 2) @ expert.R0  # fingers across the lid
+    hy, hz = HINGE_YZ
+    behind = lambda dy, z: env.machine_frame([0, hy + dy, hz + z])
+    yield from expert.move(behind(-0.11, 0.13), R_push, grip=1.0, tol=0.02, phase="behind lid")
+    yield from expert.move(behind(-0.11, 0.055), R_push, grip=1.0, tol=0.01)
+    yield from expert.move(behind(0.03, 0.055), R_push, grip=1.0, tol=0.01, vmax=0.5, phase="push lid")
+    yield from expert.move(behind(0.03, 0.10), R_push, grip=1.0, tol=0.01)
+    yield from expert.move(behind(LID_HALF[1] + 0.01, 0.10), R_push, grip=1.0, tol=0.01)
+    for _ in range(30):
+        if env.hinge_angle() < LID_CLOSED_TOL * 0.5:
+            break
+        expert.phase = "press lid"
+        yield expert.servo(behind(LID_HALF[1] + 0.01, 0.02), R_push, grip=1.0, vmax=0.4)
+    yield from expert.move(behind(LID_HALF[1], 0.10), R_push, grip=1.0, tol=0.02)
 
 
 class CoffeeExpert(Expert):
-    """Grasp the pod near its top, lower it into the holder, release; push the lid shut."""
+    """Grasp the pod, insert it into the holder, push the lid shut."""
 
     def script(self):
-        env = self.env
-        up = np.array([0, 0, 1.0])
         # fingers along the machine's x axis, so neither finger passes over the lid hinge
-        R_grasp = rotz(np.pi / 3 + self.rng.uniform(-0.3, 0.3)) @ self.R0
-        # 1. grasp the pod (fingers on its upper part, so they clear the holder rim later)
-        grasp = lambda: env.pod_pos() + up * (POD_HH - 0.012)
-        yield from self.move(lambda: grasp() + up * 0.08, R_grasp, tol=0.01)
-        yield from self.move(grasp, R_grasp, tol=0.004, vmax=0.5)
-        yield from self.hold(grasp, R_grasp, grip=1.0, steps=10)
-        # 2. carry it above the holder, align with feedback on the pod itself, lower, release
-        rim = env.holder_pos()[2] + HOLDER_HH
-        yield from self.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, rim + 0.10], R_grasp, grip=1.0, tol=0.02)
-        def over_holder(h):
-            off = env.pod_pos() - env.eef_pos  # pod relative to the fingers (it may have slipped)
-            return np.array([*(env.holder_pos()[:2] - off[:2]), rim + h + POD_HH - off[2]])
-        yield from self.move(lambda: over_holder(0.03), R_grasp, grip=1.0, tol=0.006, phase="over")
-        yield from self.move(lambda: over_holder(0.01), R_grasp, grip=1.0, tol=0.0015, vmax=0.3,
-                             max_steps=60, fine=True, phase="align")
-        yield from self.move(lambda: over_holder(-0.014), R_grasp, grip=1.0, tol=0.003, vmax=0.3,
-                             max_steps=40, fine=True, phase="lower")
-        yield from self.hold(lambda: env.eef_pos, R_grasp, grip=-1.0, steps=8, fine=True)
-        yield from self.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, rim + 0.10], R_grasp, tol=0.02)
-        # 3. close the lid: come in behind it, push it over the top, then press it down
-        R_push = rotz(MACHINE_YAW + np.pi / 2) @ self.R0  # fingers across the lid
-        hy, hz = HINGE_YZ
-        behind = lambda dy, z: env.machine_frame([0, hy + dy, hz + z])
-        yield from self.move(behind(-0.11, 0.13), R_push, grip=1.0, tol=0.02)
-        yield from self.move(behind(-0.11, 0.055), R_push, grip=1.0, tol=0.01)
-        yield from self.move(behind(0.03, 0.055), R_push, grip=1.0, tol=0.01, vmax=0.5)
-        yield from self.move(behind(0.03, 0.10), R_push, grip=1.0, tol=0.01)
-        yield from self.move(behind(LID_HALF[1] + 0.01, 0.10), R_push, grip=1.0, tol=0.01)
-        for _ in range(30):
-            if env.hinge_angle() < LID_CLOSED_TOL * 0.5:
-                break
-            yield self.servo(behind(LID_HALF[1] + 0.01, 0.02), R_push, grip=1.0, vmax=0.4)
-        yield from self.move(behind(LID_HALF[1], 0.10), R_push, grip=1.0, tol=0.02)
+        R_grasp = rotz(self.env.machine_yaw + np.pi / 2 + self.rng.uniform(-0.3, 0.3)) @ self.R0
+        yield from grasp_pod(self, R_grasp)
+        yield from insert_pod(self, R_grasp)
+        yield from close_lid(self)

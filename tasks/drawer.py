@@ -10,7 +10,7 @@ import numpy as np
 from tasks.base import TABLE_TOP, box, mjcf_object, yaw_quat_wxyz
 
 WALL = 0.005
-HANDLE_Z = 0.08    # handle height above the drawer bottom
+HANDLE_Z = 0.065   # handle height above the drawer bottom (its posts pass under the cabinet top)
 HANDLE_OFF = 0.076  # handle bar distance in front of the drawer front
 WOOD, HANDLE = (0.55, 0.42, 0.3, 1), (0.3, 0.3, 0.32, 1)
 CLOSED_TOL = 0.01  # MimicGen: drawer counts as closed when slide > -0.01
@@ -21,7 +21,8 @@ def cabinet_xml(half=(0.12, 0.115, 0.065), bottom_half=(0.08, 0.09, 0.008), trav
     hx, hy, hz = half
     bx, by, bz = bottom_half
     wall_h = 0.024                      # drawer side-wall half-height
-    z0 = 2 * WALL + 0.002               # drawer bottom 2 mm above the cabinet floor: it rides on its slide
+    floor_t = 0.012                     # a thick cabinet floor: the drawer rides 2.4 cm up, clear of low
+    z0 = 2 * floor_t + 0.002            # plates on the table (CoffeePreparation's machine base)
     dy = -WALL                          # drawer centre, closed (back wall at +y)
     front_y = -by - 0.006
     front_top = 2 * hz - 2 * WALL - 0.004 - (z0 + 2 * bz)   # drawer frame
@@ -31,7 +32,7 @@ def cabinet_xml(half=(0.12, 0.115, 0.065), bottom_half=(0.08, 0.09, 0.008), trav
         box("side_nx", (WALL, hy, hz), (-hx + WALL, 0, hz), WOOD),
         box("back", (hx, WALL, hz), (0, hy - WALL, hz), WOOD),
         box("top", (hx, hy, WALL), (0, 0, 2 * hz - WALL), WOOD),
-        box("floor", (hx, hy, WALL), (0, 0, WALL), WOOD),
+        box("floor", (hx, hy, floor_t), (0, 0, floor_t), WOOD),
     ]
     drawer = [
         box("bottom", (bx, by, bz), (0, 0, -bz), WOOD, friction="1 0.005 0.0001"),
