@@ -20,8 +20,9 @@ from tasks.mug_cleanup import MUG_HH, mug_xml, rim_grasp, upright
 # DEVIATION: MimicGen D0 fixes the machine at (-0.15, -0.25). There, placing the mug on
 # its base and lifting its lid happen so close to the Panda's base that the wrist sits on
 # its joint-6 limit and the OSC expert cannot follow the lid's arc; the machine moves
-# 10 cm away from the robot and 5 cm toward the table centre (clear of the drawer).
-MACHINE_XY, MACHINE_YAW = np.array([-0.05, -0.20]), -np.pi / 6
+# 5 cm away from the robot and 5 cm toward the table centre (its mug spot clear of the
+# opening drawer).
+MACHINE_XY, MACHINE_YAW = np.array([-0.10, -0.20]), -np.pi / 6
 CABINET_XY, CABINET_YAW = np.array([0.15, -0.35]), np.pi
 MUG_X, MUG_Y, MUG_YAW = (0.05, 0.20), (0.05, 0.25), (0.0, 2 * np.pi)
 POD_X, POD_Y = (-0.03, 0.03), (-0.05, 0.03)   # drawer-bottom frame
