@@ -13,6 +13,7 @@ _REGISTRY = {
     "mug_cleanup": ("tasks.mug_cleanup", "MugCleanup", "MugCleanupExpert"),
     "hammer_cleanup": ("tasks.hammer_cleanup", "HammerCleanup", "HammerCleanupExpert"),
     "coffee_preparation": ("tasks.coffee_preparation", "CoffeePreparation", "CoffeePreparationExpert"),
+    "kitchen": ("tasks.kitchen", "Kitchen", "KitchenExpert"),
 }
 
 

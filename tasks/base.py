@@ -403,11 +403,12 @@ class Expert:
             p = target() if callable(target) else target
             yield self.servo(p, R() if callable(R) else R, grip)
 
-    def place(self, key, spot, half_h, lift_z, R=None, release_above=0.008):
+    def place(self, key, spot, half_h, lift_z, R=None, release_above=0.008, open_steps=8):
         """Carry a held object (origin `half_h` above its bottom) up to `lift_z`, over
         `spot()` (where its bottom centre should go), lower it until its bottom is
         `release_above` over the spot, and let go. `R` (callable) may turn it on the way.
-        Gives up (returns) if the object has slipped out of the gripper."""
+        `open_steps` < 8 opens the fingers only part way (inside a container) and rises
+        with them held there. Gives up (returns) if the object slips out of the gripper."""
         env = self.env
         up = np.array([0, 0, 1.0])
         R = R or (lambda: env.eef_mat)
@@ -424,6 +425,6 @@ class Expert:
             yield from self.move(target, R, grip=1.0, **kw)
             if not env.grasped(key):
                 return
-        yield from self.hold(lambda: env.eef_pos, lambda: env.eef_mat, grip=-1.0, steps=8, fine=True)
+        yield from self.hold(lambda: env.eef_pos, lambda: env.eef_mat, grip=-1.0, steps=open_steps, fine=True)
         yield from self.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, lift_z], lambda: env.eef_mat, tol=0.02,
-                             phase="rise")
+                             grip=-1.0 if open_steps >= 8 else 0.0, phase="rise")
