@@ -70,7 +70,7 @@ def button_xml():
 {box("pivot", (0.01, 0.008, 0.005), (0, 0, 0.045), DARK)}
 <body name="rocker" pos="0 0 0.06">
   <joint name="hinge" type="hinge" axis="1 0 0" range="{-BUTTON_RANGE} {BUTTON_RANGE}" limited="true"
-         damping="0.05" frictionloss="0.02"/>
+         damping="0.1" frictionloss="0.02" armature="0.002" solreflimit="0.005 1"/>
   {box("rocker", (0.02, 0.04, 0.006), (0, 0, 0), (0.8, 0.1, 0.1, 1), density="500")}
   <site name="end_py" pos="0 0.032 0.006" size="0.003" rgba="0 0 0 0"/>
   <site name="end_ny" pos="0 -0.032 0.006" size="0.003" rgba="0 0 0 0"/>
@@ -172,7 +172,7 @@ class KitchenExpert(Expert):
         end = env.button_end(side).copy()
         yield from self.approach(end + up * 0.025, R, 0.05, phase="reach button")
         yield from self.hold(end + up * 0.025, R, grip=1.0, steps=6)
-        yield from self.move(end - up * 0.01, R, grip=1.0, tol=0.006, vmax=0.4, max_steps=30, phase="press")
+        yield from self.move(end - up * 0.006, R, grip=1.0, tol=0.006, vmax=0.3, max_steps=30, phase="press")
         yield from self.move(end + up * 0.08, R, grip=1.0, tol=0.02, phase="release button")
 
     def grasp_pot(self, R):
@@ -193,12 +193,13 @@ class KitchenExpert(Expert):
         yield from self.grasp_pot(R_pot)
         yield from self.place("pot", lambda: env.burner_pos(), POT_HALF[2], lift_z=lift)
         grip_bread = lambda: env.body_pos("bread_main") + up * 0.008
-        R_bread = rotz(self.rng.uniform(-0.05, 0.05)) @ self.R0  # fingers along the pot's long side
+        # fingers across the bread's thin side: they need open only 5 cm to let go inside the pot
+        R_bread = rotz(np.pi / 2 + self.rng.uniform(-0.05, 0.05)) @ self.R0
         yield from self.approach(grip_bread, R_bread, 0.07, phase="reach bread")
         yield from self.move(grip_bread, R_bread, tol=0.004, vmax=0.5, fine=True, phase="descend bread")
         yield from self.hold(grip_bread, R_bread, grip=1.0, steps=10)
         yield from self.place("bread", lambda: env.body_pos("pot_main") + up * POT_HALF[2], BREAD_HALF[2],
-                              lift_z=lift + 0.05, release_above=0.01, open_steps=3)
+                              lift_z=lift + 0.05, release_above=0.01, open_steps=5)
         yield from self.grasp_pot(R_pot)
         yield from self.place("pot", lambda: np.array([*SERVE_XY, TABLE_TOP[2]]), POT_HALF[2], lift_z=lift)
         yield from self.press("py", R_press)           # stove off
