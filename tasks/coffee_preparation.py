@@ -28,8 +28,10 @@ MUG_X, MUG_Y, MUG_YAW = (0.05, 0.20), (0.05, 0.25), (0.0, 2 * np.pi)
 POD_X, POD_Y = (-0.03, 0.03), (-0.05, 0.03)   # drawer-bottom frame
 BASE_FRONT = 0.22     # the machine's base plate reaches 22 cm in front: the mug goes there
 MUG_SPOT_Y = 0.165    # machine-frame y of the mug on the base (in front of the holder)
-LONG_DRAWER = dict(half=(0.12, 0.15, 0.065), bottom_half=(0.08, 0.125, 0.008), travel=0.26)
-PULL = 0.23           # far enough that the pod is clear of the cabinet top
+# the long drawer is 3 cm wider inside than the short one, so fingers along x clear its
+# side walls wherever the pod is sampled
+LONG_DRAWER = dict(half=(0.12, 0.15, 0.065), bottom_half=(0.095, 0.125, 0.008), travel=0.26)
+PULL = 0.25           # far enough that the hand over the pod is clear of the cabinet top
 HOME = TABLE_TOP + np.array([-0.05, -0.05, 0.35])
 
 
@@ -120,7 +122,8 @@ class CoffeePreparationExpert(Expert):
         yield from self.move(HOME, self.R0, tol=0.03, phase="home")
         R_handle = rotz(self.rng.uniform(-0.1, 0.1)) @ self.R0   # fingers along the pull (world y)
         yield from open_drawer(self, R_handle, PULL)
-        R_pod = rotz(np.pi / 2 + self.rng.uniform(-0.2, 0.2)) @ self.R0  # hand clear of the cabinet
+        # fingers along x: the hand's long side stays clear of the cabinet top
+        R_pod = rotz(np.pi / 2 + self.rng.uniform(-0.1, 0.1)) @ self.R0
         yield from grasp_pod(self, R_pod)
         R_ins = lambda: rotz(env.machine_yaw + np.pi / 2) @ self.R0
         yield from self.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, TABLE_TOP[2] + 0.35], R_ins, grip=1.0,
