@@ -1,5 +1,7 @@
 """tasks/: each scripted expert succeeds on seeded episodes, its plan fires in order, and
 the success tests reject hand-placed failures."""
+import os
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,96 @@ def test_three_piece_success_rules():
     env.set_free_pose("piece_2", b + [0.03, 0, STACK_DZ])
     env.sim.forward()
     assert not env._check_success()
+
+
+def reset(name, seed=0):
+    env = tasks.make(name)
+    env.rng = np.random.default_rng(seed)
+    env.reset()
+    return env
+
+
+def settle(env, steps=20):
+    """Let placed objects come to rest under physics (robot held still)."""
+    for _ in range(steps):
+        env.sim.step()
+    env.sim.forward()
+
+
+def test_mug_cleanup_success_rules():
+    from tasks.mug_cleanup import MUG_HH
+    env = reset("mug_cleanup")
+    inside = env.drawer_bottom_pos() + [0, 0, MUG_HH + 0.002]
+    env.set_free_pose("mug", inside)
+    settle(env)
+    assert env._check_success()
+    qa = env.joint_qpos["cabinet_slide"]
+    env.sim.data.qpos[qa] = -0.05                      # drawer left open
+    env.sim.forward()
+    assert not env._check_success()
+    env.sim.data.qpos[qa] = 0.0
+    tilt = np.array([np.cos(0.1), np.sin(0.1), 0, 0])  # 11 deg about x: not upright
+    env.set_free_pose("mug", inside, quat_wxyz=tilt)
+    env.sim.forward()
+    assert not env._check_success()
+
+
+def test_hammer_cleanup_success_rules():
+    from tasks.hammer_cleanup import HANDLE_R
+    env = reset("hammer_cleanup")
+    env.set_free_pose("hammer", env.drawer_bottom_pos() + [0, 0, HANDLE_R + 0.002])
+    settle(env)
+    assert env._check_success()
+    env.set_free_pose("hammer", env.drawer_bottom_pos() + [0, 0, HANDLE_R + 0.05])  # above the band
+    env.sim.forward()
+    assert not env._check_success()
+
+
+def test_kitchen_success_needs_the_latched_cooking_step():
+    from tasks.kitchen import BREAD_HALF, POT_HALF, SERVE_XY
+    from tasks.base import TABLE_TOP
+    env = reset("kitchen")
+    pot = np.array([*SERVE_XY, TABLE_TOP[2] + POT_HALF[2] + 0.001])
+    env.set_free_pose("pot", pot)
+    env.set_free_pose("bread", pot + [0, 0, POT_HALF[2] + BREAD_HALF[2] + 0.002])
+    settle(env)
+    assert env.pot_served() and env.bread_in_pot() and not env.stove_on()
+    assert not env._check_success()          # never cooked: the latched flag is unset
+    env.cooked = True
+    assert env._check_success()
+    env.sim.data.qpos[env.joint_qpos["button_hinge"]] = 0.1   # stove left on
+    env.sim.forward()
+    assert not env._check_success()
+
+
+def test_kitchen_flag_latches_when_cooking():
+    from tasks.kitchen import BREAD_HALF, POT_HALF
+    env = reset("kitchen")
+    burner = env.burner_pos()
+    env.set_free_pose("pot", burner + [0, 0, POT_HALF[2] + 0.001])
+    env.set_free_pose("bread", burner + [0, 0, 2 * POT_HALF[2] + BREAD_HALF[2] + 0.002])
+    env.sim.data.qpos[env.joint_qpos["button_hinge"]] = 0.3   # on
+    settle(env)
+    assert not env.cooked
+    env._update_task_state()
+    assert env.cooked and env.sim.model.geom_rgba[env._flame, 3] == 1.0  # the flame shows
+
+
+def test_coffee_preparation_needs_mug_and_coffee():
+    from tasks.coffee import HOLDER_HH, POD_HH
+    from tasks.coffee_preparation import MUG_SPOT_Y
+    from tasks.mug_cleanup import MUG_HH
+    env = reset("coffee_preparation")
+    h = env.holder_pos()
+    env.set_free_pose("pod", h + [0, 0, -HOLDER_HH + 0.006 + POD_HH + 0.0005])
+    settle(env)
+    assert env.coffee_done() and not env._check_success()      # no mug on the base yet
+    env.set_free_pose("mug", env.machine_frame([0, MUG_SPOT_Y, 0.02 + MUG_HH + 0.002]))
+    settle(env)
+    assert env.mug_on_base() and env._check_success()
+
+
+def test_contact_sheet(tmp_path):
+    from tasks.contact_sheet import contact_sheet
+    out, ok = contact_sheet("threading", str(tmp_path / "t.png"))
+    assert ok and os.path.getsize(out) > 10_000
