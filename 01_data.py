@@ -28,7 +28,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import h5py
 import numpy as np
@@ -424,7 +424,7 @@ def info(path):
         print(f"  demos         {len(demos)}   samples {int(f['data'].attrs.get('total', lengths.sum()))}")
         print(f"  length        mean {lengths.mean():.1f}  min {lengths.min()}  max {lengths.max()}")
         print(f"  success rate  {succ.mean():.3f}")
-        print(f"  masks         " + "  ".join(f"{k}: {len(v)}" for k, v in m.items())
+        print("  masks         " + "  ".join(f"{k}: {len(v)}" for k, v in m.items())
               + ("" if "mask" in f else "  (derived: file has no mask group)"))
         print(f"  actions       min {np.round(acts.min(0).astype(float), 2).tolist()}  max {np.round(acts.max(0).astype(float), 2).tolist()}")
         print(f"  states        {g0['states'].shape[1]} values per step")

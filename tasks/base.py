@@ -90,6 +90,17 @@ def mjcf_object(name, body_xml, free=True, bottom=-0.02, top=0.02, radius=0.05):
         os.unlink(f.name)
 
 
+def fixed_object(name, body_xml, xy, yaw=0.0, z=None, **kw):
+    """A fixed (jointless) object with its root body at (x, y, z) turned by `yaw`;
+    z defaults to the table top."""
+    obj = mjcf_object(name, body_xml, free=False, **kw)
+    body = obj.get_obj()
+    body.set("pos", f"{xy[0]} {xy[1]} {TABLE_TOP[2] if z is None else z}")
+    q = yaw_quat_wxyz(yaw)
+    body.set("quat", f"{q[0]} {q[1]} {q[2]} {q[3]}")
+    return obj
+
+
 def yaw_quat_wxyz(yaw):
     return np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
 

@@ -12,8 +12,8 @@ on an arm in front of the body, and the lid on a hinge at the body's top front e
 """
 import numpy as np
 
-from tasks.base import (TABLE_TOP, Expert, Step, TableTask, box, cylinder, mjcf_object,
-                        ring_of_boxes, rotz, yaw_quat_wxyz)
+from tasks.base import (TABLE_TOP, Expert, Step, TableTask, box, cylinder, fixed_object, mjcf_object,
+                        ring_of_boxes, rotz)
 
 POD_R, POD_HH = 0.024, 0.023          # MimicGen pod: r ~0.024, half-height ~0.023
 HOLDER_R_OUT, HOLDER_HH = 0.0295, 0.028
@@ -72,11 +72,8 @@ class Coffee(TableTask):
     tracked_joints = ("coffee_machine_hinge",)  # 4 x 14 + 1 = 57 values, as MimicGen's Coffee
 
     def _build_objects(self):
-        machine = mjcf_object("coffee_machine", machine_xml(), free=False, bottom=0, top=0.25, radius=0.11)
-        m = machine.get_obj()
-        m.set("pos", f"{MACHINE_XY[0]} {MACHINE_XY[1]} {TABLE_TOP[2]}")
-        q = yaw_quat_wxyz(MACHINE_YAW)
-        m.set("quat", f"{q[0]} {q[1]} {q[2]} {q[3]}")
+        machine = fixed_object("coffee_machine", machine_xml(), MACHINE_XY, MACHINE_YAW, bottom=0, top=0.25,
+                               radius=0.11)
         pod = mjcf_object("coffee_pod", pod_xml(), bottom=-POD_HH, top=POD_HH, radius=POD_R)
         return {"machine": machine, "pod": pod}
 

@@ -11,7 +11,7 @@ touching the machine base. D0: drawer fixed at (0.15, -0.35), yaw pi; machine fi
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, mjcf_object, rotz, yaw_quat_wxyz
+from tasks.base import TABLE_TOP, Expert, Step, fixed_object, mjcf_object, rotz
 from tasks.coffee import (HINGE_YZ, LID_HALF, POD_HH, TAB_HALF, Coffee, close_lid, insert_pod,
                           grasp_pod, machine_xml, pod_xml)
 from tasks.drawer import DrawerQueries, make_cabinet, open_drawer
@@ -45,12 +45,8 @@ class CoffeePreparation(DrawerQueries, Coffee):
     tracked_joints = ("coffee_machine_hinge", "cabinet_slide")
 
     def _build_objects(self):
-        machine = mjcf_object("coffee_machine", machine_xml(base_front=BASE_FRONT, lid_tab=True), free=False,
-                              bottom=0, top=0.25, radius=0.2)
-        m = machine.get_obj()
-        m.set("pos", f"{MACHINE_XY[0]} {MACHINE_XY[1]} {TABLE_TOP[2]}")
-        q = yaw_quat_wxyz(MACHINE_YAW)
-        m.set("quat", f"{q[0]} {q[1]} {q[2]} {q[3]}")
+        machine = fixed_object("coffee_machine", machine_xml(base_front=BASE_FRONT, lid_tab=True), MACHINE_XY,
+                               MACHINE_YAW, bottom=0, top=0.25, radius=0.2)
         return {"machine": machine,
                 "cabinet": make_cabinet("cabinet", CABINET_XY, CABINET_YAW, **LONG_DRAWER),
                 "pod": mjcf_object("coffee_pod", pod_xml(), bottom=-POD_HH, top=POD_HH, radius=0.024),

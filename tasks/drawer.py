@@ -7,7 +7,7 @@ open, 0 is closed, as MimicGen's). The drawer body's origin is the top of its bo
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, box, mjcf_object, yaw_quat_wxyz
+from tasks.base import box, fixed_object
 
 WALL = 0.005
 HANDLE_Z = 0.065   # handle height above the drawer bottom (its posts pass under the cabinet top)
@@ -58,12 +58,7 @@ def cabinet_xml(half=(0.12, 0.115, 0.065), bottom_half=(0.08, 0.09, 0.008), trav
 
 
 def make_cabinet(name, xy, yaw, **kw):
-    cab = mjcf_object(name, cabinet_xml(**kw), free=False, bottom=0, top=0.13, radius=0.15)
-    body = cab.get_obj()
-    body.set("pos", f"{xy[0]} {xy[1]} {TABLE_TOP[2]}")
-    q = yaw_quat_wxyz(yaw)
-    body.set("quat", f"{q[0]} {q[1]} {q[2]} {q[3]}")
-    return cab
+    return fixed_object(name, cabinet_xml(**kw), xy, yaw, bottom=0, top=0.13, radius=0.15)
 
 
 class DrawerQueries:

@@ -12,7 +12,7 @@ earlier step the stove on with the bread in the pot and the pot on the burner (l
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, cylinder, mjcf_object, rotz, yaw_quat_wxyz
+from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, cylinder, fixed_object, mjcf_object, rotz
 
 BREAD_HALF = (0.015, 0.025, 0.02)
 # DEVIATION: the pot is ~15% larger than MimicGen's (~0.086 x 0.106) so that an open Panda
@@ -82,15 +82,6 @@ def serving_xml():
             f'rgba="{BLUE[0]} {BLUE[1]} {BLUE[2]} {BLUE[3]}" contype="0" conaffinity="0" group="0"/>')
 
 
-def fixed(name, xml, xy, yaw=0.0, **kw):
-    obj = mjcf_object(name, xml, free=False, **kw)
-    body = obj.get_obj()
-    body.set("pos", f"{xy[0]} {xy[1]} {TABLE_TOP[2]}")
-    q = yaw_quat_wxyz(yaw)
-    body.set("quat", f"{q[0]} {q[1]} {q[2]} {q[3]}")
-    return obj
-
-
 class Kitchen(TableTask):
     name = "Kitchen_D0"
     key = "kitchen"
@@ -99,9 +90,9 @@ class Kitchen(TableTask):
     tracked_joints = ("button_hinge",)
 
     def _build_objects(self):
-        return {"stove": fixed("stove", stove_xml(), STOVE_XY, bottom=0, top=0.02, radius=0.1),
-                "button": fixed("button", button_xml(), BUTTON_XY, bottom=0, top=0.05, radius=0.04),
-                "serving": fixed("serving", serving_xml(), SERVE_XY, bottom=0, top=0.001, radius=0.1),
+        return {"stove": fixed_object("stove", stove_xml(), STOVE_XY, bottom=0, top=0.02, radius=0.1),
+                "button": fixed_object("button", button_xml(), BUTTON_XY, bottom=0, top=0.05, radius=0.04),
+                "serving": fixed_object("serving", serving_xml(), SERVE_XY, bottom=0, top=0.001, radius=0.1),
                 "pot": mjcf_object("pot", pot_xml(), bottom=-POT_HALF[2], top=0.08, radius=0.1),
                 "bread": mjcf_object("bread", box("loaf", BREAD_HALF, (0, 0, 0), BREAD, density="200",
                                                   friction="1.5 0.005 0.0001", condim="4"),
@@ -177,7 +168,6 @@ class KitchenExpert(Expert):
 
     def grasp_pot(self, R):
         env = self.env
-        up = np.array([0, 0, 1.0])
         site = lambda: np.array(env.sim.data.site_xpos[env.sim.model.site_name2id("pot_handle_n_site")])
         yield from self.approach(site, R, 0.07, phase="reach pot")
         yield from self.move(site, R, tol=0.004, vmax=0.5, fine=True, phase="descend pot")

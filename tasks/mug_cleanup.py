@@ -73,11 +73,10 @@ def rim_grasp(expert, key, yaw_of_handle):
     one inside the mug and one outside). Yields actions; returns the grasp orientation."""
     env = expert.env
     h = yaw_of_handle
-    alpha = 0.0 if abs(np.angle(np.exp(1j * (h - 0.0)))) > np.pi / 2 else np.pi
+    alpha = 0.0 if abs(np.angle(np.exp(1j * h))) > np.pi / 2 else np.pi  # the side away from the handle
     R = rotz(np.pi / 2 + expert.rng.uniform(-0.1, 0.1)) @ expert.R0
     r_mid = (MUG_R_IN + MUG_R_OUT) / 2
     rim = lambda: env.body_pos(f"{key}_main") + [r_mid * np.cos(alpha), r_mid * np.sin(alpha), MUG_HH - 0.012]
-    up = np.array([0, 0, 1.0])
     yield from expert.approach(rim, R, 0.07, phase="reach mug")
     yield from expert.move(rim, R, tol=0.004, vmax=0.5, fine=True, phase="descend mug")
     yield from expert.hold(rim, R, grip=1.0, steps=10)

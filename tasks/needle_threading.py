@@ -10,8 +10,7 @@ Success (MimicGen): the shaft centre within 0.012 m of the ring centre.
 """
 import numpy as np
 
-from tasks.base import (TABLE_TOP, Expert, Step, TableTask, box, mjcf_object, rotz,
-                        yaw_quat_wxyz)
+from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, fixed_object, mjcf_object, rotz
 
 HANDLE_H = 0.02                       # handle half-size (a ~4 cm cube)
 SHAFT_HALF = (0.005, 0.06, 0.005)     # MimicGen needle shaft
@@ -60,11 +59,7 @@ class Threading(TableTask):
     tracked = ("needle_main", "tripod_main")
 
     def _build_objects(self):
-        tripod = mjcf_object("tripod", tripod_xml(), free=False, bottom=0, top=RING_Z + 0.03, radius=0.07)
-        t = tripod.get_obj()
-        t.set("pos", f"{TRIPOD_XY[0]} {TRIPOD_XY[1]} {TABLE_TOP[2]}")
-        q = yaw_quat_wxyz(TRIPOD_YAW)
-        t.set("quat", f"{q[0]} {q[1]} {q[2]} {q[3]}")
+        tripod = fixed_object("tripod", tripod_xml(), TRIPOD_XY, TRIPOD_YAW, bottom=0, top=RING_Z + 0.03, radius=0.07)
         needle = mjcf_object("needle", needle_xml(), bottom=-HANDLE_H, top=HANDLE_H, radius=0.1)
         return {"tripod": tripod, "needle": needle}
 

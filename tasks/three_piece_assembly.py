@@ -11,7 +11,7 @@ All three bodies have their origin at the centre of their lowest slab.
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, mjcf_object, rotz
+from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, fixed_object, mjcf_object, rotz
 
 U_BASE, U_P1, U_P2 = 0.019, 0.017, 0.02
 BASE_HH = 0.01                          # base slab half-height
@@ -62,8 +62,8 @@ class ThreePieceAssembly(TableTask):
     tracked = ("base_main", "piece_1_main", "piece_2_main")
 
     def _build_objects(self):
-        base = mjcf_object("base", base_xml(), free=False, bottom=-BASE_HH, top=BASE_HH, radius=0.05)
-        base.get_obj().set("pos", f"0 0 {TABLE_TOP[2] + BASE_HH}")
+        base = fixed_object("base", base_xml(), (0, 0), z=TABLE_TOP[2] + BASE_HH, bottom=-BASE_HH, top=BASE_HH,
+                            radius=0.05)
         p1 = mjcf_object("piece_1", piece1_xml(), bottom=-P1_HH, top=P1_HH + 2 * RIDGE_HH, radius=0.03)
         p2 = mjcf_object("piece_2", piece2_xml(), bottom=-P2_HH, top=0.06, radius=0.035)
         return {"base": base, "piece_1": p1, "piece_2": p2}

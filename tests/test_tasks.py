@@ -79,7 +79,7 @@ def test_threading_success_rule():
 
 
 def test_three_piece_success_rules():
-    from tasks.three_piece_assembly import P1_HH, P2_HH, STACK_DZ
+    from tasks.three_piece_assembly import P1_HH, STACK_DZ
     env = tasks.make("three_piece_assembly")
     env.rng = np.random.default_rng(0)
     env.reset()
