@@ -90,8 +90,9 @@ class HammerCleanupExpert(Expert):
         psi = _yaw(env.body_mat("hammer_main"))
         R = rotz(psi + self.rng.uniform(-0.05, 0.05)) @ self.R0  # fingers across the handle
         axis = lambda: env.body_mat("hammer_main")[:, 0]
-        # 1.2 cm from the head (the pads just clear it), 1 cm up so the fingertips clear the table
-        grip_at = lambda: env.body_pos("hammer_main") + axis() * (HANDLE_HL - 0.012) + up * 0.01
+        # mid-handle: the ~2 cm finger pads stay clear of the wider head even with noise;
+        # 1 cm up so the fingertips clear the table
+        grip_at = lambda: env.body_pos("hammer_main") + axis() * 0.003 + up * 0.01
         yield from self.approach(grip_at, R, 0.07, phase="reach hammer")
         yield from self.move(grip_at, R, tol=0.004, vmax=0.5, fine=True, phase="descend hammer")
         yield from self.hold(grip_at, R, grip=1.0, steps=10)
