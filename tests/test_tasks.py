@@ -187,3 +187,25 @@ def test_contact_sheet(tmp_path):
     from tasks.contact_sheet import contact_sheet
     out, ok = contact_sheet("threading", str(tmp_path / "t.png"))
     assert ok and os.path.getsize(out) > 10_000
+
+
+@pytest.mark.parametrize("name", tasks.names())
+def test_replay_reproduces_observation_every_task(D, name):
+    """Stored state + model_file -> the stored low-dim observation, in a fresh env."""
+    Env, Expert = tasks.get(name)
+    env = Env()
+    env.rng = np.random.default_rng([3, 0])
+    obs = env.reset()
+    expert = Expert(env, np.random.default_rng([3, 1]))
+    saved = []
+    for t in range(60):
+        if t % 15 == 0:
+            saved.append((env.sim.get_state().flatten(), {k: np.array(obs[k]) for k in D.LOW_DIM_KEYS}))
+        obs, _, _, _ = env.step(expert.act())
+    xml = env.sim.model.get_xml()
+    other = Env()
+    D.reset_to(other, saved[0][0], xml)
+    for state, want in saved:
+        got = D.reset_to(other, state)
+        for k in D.LOW_DIM_KEYS:
+            np.testing.assert_allclose(got[k], want[k], atol=1e-6, rtol=0, err_msg=f"{name} {k}")
