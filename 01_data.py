@@ -439,30 +439,30 @@ def info(path):
             raise DataError(f"{path}: actions leave [-1, 1]; these are not normalised OSC deltas.")
 
 
-def parse(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("command", choices=["collect", "info"])
-    p.add_argument("file", nargs="?", default="", help="dataset path for `info`")
-    for name, f in Args.__dataclass_fields__.items():
-        if name in ("command", "file"):
+def build_parser(args_cls, description, commands, positional):
+    """The argparse for a chapter's @dataclass of arguments (CleanRL's convention: each
+    field's docstring line is its --help). Every numbered file parses its Args this way."""
+    import inspect
+    src = inspect.getsource(args_cls).splitlines()
+    doc = {line.strip().split(":")[0]: src[i + 1].strip().strip('"')
+           for i, line in enumerate(src[:-1]) if ":" in line and not line.strip().startswith(('"', "#"))}
+    p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("command", choices=commands)
+    p.add_argument(positional, nargs="?", default="", help=doc.get(positional, ""))
+    for name, f in args_cls.__dataclass_fields__.items():
+        if name in ("command", positional):
             continue
         flag = "--" + name.replace("_", "-")
         if f.type is bool or f.type == "bool":
-            p.add_argument(flag, action="store_true", help=_doc(name))
+            p.add_argument(flag, action="store_true", help=doc.get(name, ""))
         else:
-            p.add_argument(flag, type=type(f.default), default=f.default, help=_doc(name))
+            p.add_argument(flag, type=type(f.default), default=f.default, help=doc.get(name, ""))
+    return p
+
+
+def parse(argv=None):
+    p = build_parser(Args, __doc__.split("\n")[0], ["collect", "info"], "file")
     return Args(**vars(p.parse_args(argv)))
-
-
-def _doc(name):
-    """The docstring line under a dataclass field (CleanRL's --help convention)."""
-    import inspect
-    src = inspect.getsource(Args).splitlines()
-    for i, line in enumerate(src):
-        if line.strip().startswith(name + ":"):
-            return src[i + 1].strip().strip('"')
-    return ""
 
 
 def main(args):

@@ -118,11 +118,9 @@ class CoffeePreparationExpert(Expert):
         yield from self.move(HOME, self.R0, tol=0.03, phase="home")
         R_handle = rotz(self.rng.uniform(-0.1, 0.1)) @ self.R0   # fingers along the pull (world y)
         yield from open_drawer(self, R_handle, PULL)
-        # fingers along x: the hand's long side stays clear of the cabinet top
-        R_pod = rotz(np.pi / 2 + self.rng.uniform(-0.1, 0.1)) @ self.R0
+        # fingers along the machine's x, as the insertion needs them (no turn while holding
+        # the pod, which could tilt it in the grasp); the hand stays clear of the cabinet top
+        R_pod = rotz(env.machine_yaw + np.pi / 2 + self.rng.uniform(-0.1, 0.1)) @ self.R0
         yield from grasp_pod(self, R_pod)
-        R_ins = lambda: rotz(env.machine_yaw + np.pi / 2) @ self.R0
-        yield from self.move(lambda: env.eef_pos * [1, 1, 0] + [0, 0, TABLE_TOP[2] + 0.35], R_ins, grip=1.0,
-                             tol=0.03, phase="turn pod")
-        yield from insert_pod(self, R_ins())
+        yield from insert_pod(self, R_pod)
         yield from close_lid(self)

@@ -1,0 +1,166 @@
+"""02_subgoals.py: every definition on hand-made trajectories, UVD on a curve with known
+turning points, the VIP loss against the formula, the sidecar, and the variance."""
+import importlib
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from conftest import ROOT
+
+S = importlib.import_module("02_subgoals")
+
+
+def test_goal_and_time_definitions_by_hand():
+    np.testing.assert_array_equal(S.goal(4), [3, 3, 3, 3])
+    np.testing.assert_array_equal(S.time_1(5, n=10), [4, 4, 4, 4, 4])          # demo shorter than n
+    np.testing.assert_array_equal(S.time_1(13, n=10), [10, 11, 12] + [12] * 10)
+    # K = 4 on T = 10: M = ceil([2.5, 5, 7.5, 10]) - 1 = [2, 4, 7, 9]
+    np.testing.assert_array_equal(S.time_2(10, K=4), [2, 2, 4, 4, 7, 7, 7, 9, 9, 9])
+
+
+def test_every_definition_points_forward():
+    T = 37
+    for idx in (S.goal(T), S.time_1(T), S.time_2(T), S.from_boundaries(T, [3, 20])):
+        assert idx[-1] == T - 1 and np.all(idx[:-1] > np.arange(T - 1))
+
+
+def test_language_1_by_hand():
+    sig = {"grasp": [0, 0, 1, 1, 0, 0, 0, 0], "insert": [1, 0, 0, 0, 0, 1, 1, 1]}
+    # grasp first fires at 2; insert's first firing after that is 5; the end closes at 7
+    np.testing.assert_array_equal(S.language_1(8, sig), [2, 2, 5, 5, 5, 7, 7, 7])
+    # a step that never fires is skipped
+    np.testing.assert_array_equal(S.language_1(6, {"a": [0] * 6, "b": [0, 0, 0, 1, 1, 1]}), [3, 3, 3, 5, 5, 5])
+    # a file without the plan order (alphabetical keys) is ordered by first firing
+    unordered = {"a_late": [0, 0, 0, 0, 1, 1], "b_early": [0, 1, 1, 1, 1, 1]}
+    np.testing.assert_array_equal(S.language_1(6, unordered, ordered=False), [1, 4, 4, 4, 5, 5])
+
+
+def test_rbf_smoothing_is_kernel_regression():
+    y = np.array([0.0, 1.0, 4.0, 2.0])
+    w = lambda i, j: np.exp(-0.08 * (i - j) ** 2)
+    want = [sum(w(i, j) * y[j] for j in range(4)) / sum(w(i, j) for j in range(4)) for i in range(4)]
+    np.testing.assert_allclose(S.rbf_smooth(y, 0.08), want)
+
+
+def test_uvd_finds_known_turning_points():
+    # 1-D embedding: up 0 -> 1 (frames 0-39), down to 0 (40-79), up again (80-119); the goal
+    # is e = 1. Distance to the goal peaks where the last approach starts (79); from there
+    # the distance to e(79) = 0 peaks where the second segment starts (39).
+    e = np.concatenate([np.linspace(0, 1, 40), np.linspace(1, 0, 41)[1:], np.linspace(0, 1, 41)[1:]])[:, None]
+    pts = S.uvd(e)
+    assert len(pts) == 3 and pts[-1] == 119
+    assert abs(pts[0] - 39) <= 2 and abs(pts[1] - 79) <= 2
+
+
+def test_uvd_without_maxima_keeps_only_the_goal():
+    e = np.linspace(0, 1, 60)[:, None]                    # a straight approach: no turning point
+    assert S.uvd(e) == [59]
+    np.testing.assert_array_equal(S.visual_1(e), [59] * 60)
+
+
+def test_visual_2_nearest_frames_to_centres():
+    emb = {"a": np.arange(30.0)[:, None], "b": np.arange(30.0)[:, None]}
+    pts = {"a": [5, 15, 29], "b": [7, 17, 29]}             # K = 3 centres: 6, 16, 29
+    out = S.visual_2(emb, pts, delta=3)
+    for n in emb:
+        np.testing.assert_array_equal(out[n], S.from_boundaries(30, [6, 16, 29]))
+
+
+def test_visual_2_drops_a_cluster_with_no_frame_far_enough():
+    emb = {"a": np.arange(7.0)[:, None], "b": np.arange(7.0)[:, None]}
+    pts = {"a": [2, 5], "b": [2, 5]}                       # 2 centres, but delta = 10 > T
+    out = S.visual_2(emb, pts, delta=10)
+    kept = set(np.unique(out["a"][:-1]).tolist()) - {6}
+    assert len(kept) == 1 and kept <= {2, 5}
+
+
+def test_vip_loss_matches_the_formula():
+    torch.manual_seed(0)
+    phi = [torch.randn(5, 3, dtype=torch.float64) for _ in range(4)]
+    got = S.vip_loss(*phi, gamma=0.98).item()
+    p0, pt, pt1, pg = [p.numpy() for p in phi]
+    V = lambda a, b: -np.sqrt(((a - b) ** 2).sum(1))
+    want = (1 - 0.98) * np.mean(-V(p0, pg)) + np.log(np.mean(np.exp(-(-1 + 0.98 * V(pt1, pg) - V(pt, pg)))))
+    assert got == pytest.approx(want, rel=1e-10)
+
+
+def test_vip_training_reduces_the_loss():
+    rng = np.random.default_rng(0)
+    frames = {"d": (np.linspace(0, 255, 12)[:, None, None, None] * np.ones((1, 84, 84, 3))
+                    + rng.normal(0, 3, (12, 84, 84, 3))).clip(0, 255).astype(np.uint8)}
+    torch.manual_seed(0)
+    before = S.vip_loss(*S.FrameEncoder()(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1)).item()
+    enc = S.train_vip(frames, steps=30, batch=8)
+    after = S.vip_loss(*enc(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1)).item()
+    assert after < before
+
+
+def test_names_and_aliases():
+    assert S.canonical("PDS-l1") == "pds-l1" and S.canonical("Visual-II") == "visual-2"
+    assert S.canonical("Goal-Cond.") == "goal" and S.canonical("time-I") == "time-1"
+    with pytest.raises(KeyError, match="choose one of"):
+        S.canonical("visual-3")
+
+
+def tiny_dataset(D, path, n=4, T=60):
+    """State-only demos with two plan signals, written in the project layout."""
+    rng = np.random.default_rng(0)
+    eps = []
+    for i in range(n):
+        x = np.concatenate([np.linspace(0, 1, T // 2), np.linspace(1, 0, T - T // 2)])
+        obj = np.stack([x + rng.normal(0, 0.01, T), np.sin(3 * x)], 1)
+        eps.append({"obs": {"object": obj, "robot0_eef_pos": np.stack([x, x, x], 1)},
+                    "actions": rng.uniform(-1, 1, (T, 7)), "states": np.zeros((T, 3)),
+                    "rewards": np.zeros(T), "dones": np.eye(1, T, T - 1)[0], "model_file": "",
+                    "signals": {"up": (np.arange(T) >= 20 + i).astype(int), "down": (np.arange(T) >= 45).astype(int)},
+                    "plan": [["up", "go up"], ["down", "come down"]], "success": True})
+    D.write_dataset(path, eps, {"env_name": "toy"})
+    return path
+
+
+def test_sidecar_round_trip_and_rerun_is_a_no_op(D, tmp_path, capsys):
+    path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
+    args = S.Args(dataset=path, embedder="state")
+    side = S.label(path, args)
+    demos = D.load_demos(path, ["robot0_eef_pos", "object"], "all")
+    want, _, _ = S.label_all(demos, args, has_images=False)
+    for c in S.SINGLE + list(S.DUAL):
+        got = S.load_labels(path, c)
+        for n in demos:
+            np.testing.assert_array_equal(got[n], want[c][n])
+    np.testing.assert_array_equal(S.load_labels(path, "language-1")["demo_1"][:22], [21] * 21 + [45])
+    assert S.load_labels(path, "pds-l1")["demo_0"].shape == (60, 2)
+    mtime = os.path.getmtime(side)
+    S.label(path, args)
+    assert "up to date" in capsys.readouterr().out and os.path.getmtime(side) == mtime
+    with h5py.File(path, "r") as f:   # the dataset itself is never modified
+        assert "subgoals" not in f["data/demo_0"]
+
+
+def test_subgoal_variance_matches_a_direct_computation():
+    feats = {n: np.zeros((5, 2)) for n in "abc"}           # all states alike: one group per anchor
+    groups = S.similar_state_groups(feats, eps=0.1, stride=5)
+    assert len(groups) == 3 and all(len(g) == 3 for g in groups)
+    values = {"a": np.array([[0.0], [1.0], [2.0], [3.0], [4.0]]), "b": np.array([[0.0], [0.0], [0.0], [6.0], [0.0]]),
+              "c": np.array([[0.0], [0.0], [0.0], [0.0], [9.0]])}
+    idx = {"a": np.array([3] * 5), "b": np.array([3] * 5), "c": np.array([4] * 5)}
+    # each group's subgoals: a -> 3.0, b -> 6.0, c -> 9.0: variance 6.0
+    assert S.subgoal_variance(groups, values, idx) == pytest.approx(np.var([3.0, 6.0, 9.0]))
+
+
+def test_cli_label_variance_plot(D, tmp_path):
+    path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
+    run = lambda *a: subprocess.run([sys.executable, os.path.join(ROOT, "02_subgoals.py"), *a], cwd=ROOT,
+                                    capture_output=True, text=True)
+    assert run("label", path, "--embedder", "state").returncode == 0
+    r = run("variance", path, "--eps", "1.0")
+    assert r.returncode == 0 and "time-1" in r.stdout, r.stderr[-1500:]
+    assert run("plot", path, "--demo", "1").returncode == 0
+    assert os.path.exists(str(tmp_path / "toy.variance.png")) and os.path.exists(str(tmp_path / "toy.timeline_demo_1.png"))
+    r = run("label", str(tmp_path / "missing.hdf5"))
+    assert r.returncode == 2 and "collect" in r.stderr
