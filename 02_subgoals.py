@@ -58,7 +58,7 @@ class Args:
     """visual-II minimum temporal gap between selected subgoals (Eq. 10)"""
     embedder: str = "auto"
     """vip (train on agentview frames) | state (normalised object state) | auto | a weights file"""
-    vip_steps: int = 1500
+    vip_steps: int = 600
     """VIP training steps"""
     eps: float = 0.5
     """variance: grouping threshold on normalised-state distance"""
@@ -210,7 +210,7 @@ def vip_loss(phi_0, phi_t, phi_t1, phi_g, gamma=0.98, r=-1.0):
     return term1 + term2
 
 
-def train_vip(frames, steps=1500, batch=32, dim=32, lr=3e-4, seed=0, device="cpu"):
+def train_vip(frames, steps=600, batch=24, dim=32, lr=3e-4, seed=0, device="cpu"):
     """Train a FrameEncoder with the VIP objective on the dataset's own agentview frames.
     Each sample: one demo, a start s, a step t in [s, e), t+1, and an end e > t (DESIGN.md 4).
     DEVIATION: VIP's official weights (ResNet-50 on Ego4D) cannot be downloaded here."""

@@ -96,10 +96,11 @@ class Coffee(TableTask):
         return np.linalg.norm(self.pod_pos()[:2] - self.holder_pos()[:2]) <= HOLDER_R_IN - POD_R
 
     def pod_inserted(self):
-        """MimicGen's "insertion" metric: centred, bottom within 2 cm above the holder floor."""
-        floor = self.holder_pos()[2] - HOLDER_HH + 2 * FLOOR_T
+        """MimicGen's "insertion" metric: centred, and the pod's bottom within 2 cm above the
+        holder's bottom (z_lim_low = holder z - holder half-height, as MimicGen writes it)."""
+        low = self.holder_pos()[2] - HOLDER_HH
         bottom = self.pod_pos()[2] - POD_HH
-        return self.pod_in_holder_xy() and floor - 1e-3 < bottom < floor + INSERT_Z_TOL
+        return self.pod_in_holder_xy() and low < bottom < low + INSERT_Z_TOL
 
     def _check_success(self):
         return self.coffee_done()
