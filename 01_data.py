@@ -301,7 +301,7 @@ def collect(args):
     max_attempts = 3 * args.n + 10
 
     def episodes():
-        kept = attempts = 0
+        kept = attempts = finished = 0
         bar = tqdm(total=args.n, desc=f"collect {args.task}", unit="demo")
         pool = mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else None
         try:
@@ -314,10 +314,11 @@ def collect(args):
                 for ep in results:
                     if kept >= args.n:
                         break
+                    finished += 1
                     if ep["success"]:
                         kept += 1
                         bar.update(1)
-                    bar.set_postfix(attempts=attempts, success_rate=f"{kept / attempts:.2f}")
+                    bar.set_postfix(episodes=finished, success_rate=f"{kept / finished:.2f}")
                     if ep["success"] or args.keep_failures:
                         yield ep
         finally:
@@ -325,7 +326,7 @@ def collect(args):
             if pool:
                 pool.terminate()
         if kept < args.n:
-            print(f"warning: only {kept} of {args.n} demos succeeded in {attempts} attempts", file=sys.stderr)
+            print(f"warning: only {kept} of {args.n} demos succeeded in {finished} episodes", file=sys.stderr)
 
     t0 = time.time()
     write_dataset(out, episodes(), env_args_, args.valid_frac, args.seed)

@@ -60,8 +60,8 @@ class Args:
     """vip (train on agentview frames) | state (normalised object state) | auto | a weights file"""
     vip_steps: int = 600
     """VIP training steps"""
-    eps: float = 0.5
-    """variance: grouping threshold on normalised-state distance"""
+    eps: float = 0.0
+    """variance: grouping threshold in embedding space (0: the median nearest-neighbour distance)"""
     demo: int = 0
     """demo index for `plot`"""
     seed: int = 0
@@ -298,7 +298,7 @@ def label_all(demos, args, has_images):
     out["visual-2"] = visual_2(emb, uvd_points, args.delta, args.seed)
     for dual, other in DUAL.items():
         out[dual] = {n: np.stack([out["time-1"][n], out[other][n]], 1) for n in demos}
-    return out, uvd_points, kind
+    return out, uvd_points, kind, emb
 
 
 def label(dataset, args):
@@ -313,7 +313,7 @@ def label(dataset, args):
                 print(f"{path} is up to date")
                 return path
     demos = D.load_demos(dataset, ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else []), "all")
-    labels, uvd_points, kind = label_all(demos, args, has_images)
+    labels, uvd_points, kind, emb = label_all(demos, args, has_images)
     tmp = path + ".partial"
     with h5py.File(tmp, "w") as f:
         f.attrs["fingerprint"] = fp
@@ -323,6 +323,8 @@ def label(dataset, args):
                 f.create_dataset(f"idx/{name}/{n}", data=np.asarray(idx, np.int64))
         for n, pts in uvd_points.items():
             f.create_dataset(f"uvd_subgoals/{n}", data=np.asarray(pts, np.int64))
+        for n, e in emb.items():
+            f.create_dataset(f"embedding/{n}", data=np.asarray(e, np.float32))
     os.replace(tmp, path)
     print(f"wrote {path} ({len(demos)} demos, embedder {kind})")
     return path
@@ -339,24 +341,30 @@ def load_labels(dataset, name):
 
 
 # ============================================================================ 5. Variance
-def similar_state_groups(feats, eps, stride=10):
+def similar_state_groups(feats, eps=0.0, stride=10):
     """Eq. (3), reconstructed (DESIGN.md 4), step 1: anchors every `stride` frames of every
     demo; each anchor's group holds, from every other demo, its nearest state if that is
-    within eps (normalised-state distance). Groups with fewer than 3 members are dropped."""
+    within eps in embedding space. eps <= 0 picks it from the data: the median distance
+    from an anchor to its nearest state in another demo. Groups of < 3 are dropped."""
     names = list(feats)
-    groups = []
+    nearest = []                                   # (anchor, [(demo, frame, distance)])
     for a in names:
         for t in range(0, len(feats[a]), stride):
-            members = [(a, t)]
+            row = []
             for b in names:
                 if b != a:
                     d = np.linalg.norm(feats[b] - feats[a][t], axis=1)
                     s = int(np.argmin(d))
-                    if d[s] < eps:
-                        members.append((b, s))
-            if len(members) >= 3:
-                groups.append(members)
-    return groups
+                    row.append((b, s, float(d[s])))
+            nearest.append(((a, t), row))
+    if eps <= 0:
+        eps = float(np.median([min(r[2] for r in row) for _, row in nearest if row]))
+    groups = []
+    for anchor, row in nearest:
+        members = [anchor] + [(b, s) for b, s, d in row if d < eps]
+        if len(members) >= 3:
+            groups.append(members)
+    return groups, eps
 
 
 def subgoal_variance(groups, values, idx):
@@ -376,14 +384,17 @@ def variance(dataset, args):
         has_images = "agentview_image" in f["data"][D.check_layout(f)[0]]["obs"]
     keys = ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else [])
     demos = D.load_demos(dataset, keys, "all")
-    feats = state_features(demos)
-    values = {n: d["obs"]["agentview_image"] for n, d in demos.items()} if has_images else feats
+    with h5py.File(sidecar_path(dataset), "r") as f:
+        emb = {n: f[f"embedding/{n}"][()] for n in demos}   # the embedder `label` used
+        kind = f.attrs["embedder"]
+    values = {n: d["obs"]["agentview_image"] for n, d in demos.items()} if has_images else state_features(demos)
     unit = "pixels (0-255)" if has_images else "normalised state"
-    groups = similar_state_groups(feats, args.eps)
+    groups, eps = similar_state_groups(emb, args.eps)
     if not groups:
-        raise D.DataError(f"no group of similar states within eps={args.eps}; raise --eps.")
+        raise D.DataError(f"no group of similar states within eps={eps:.3g}; raise --eps.")
     table = {c: subgoal_variance(groups, values, labels[c]) for c in SINGLE}
-    print(f"subgoal variance (Eq. 3, reconstructed), {unit}, {len(groups)} groups, eps {args.eps}")
+    print(f"subgoal variance (Eq. 3, reconstructed), {unit}, {len(groups)} groups of states within "
+          f"{eps:.3g} in {kind} embedding space")
     for c in sorted(table, key=table.get, reverse=True):
         print(f"  {c:12s} {table[c]:10.1f}")
     import matplotlib

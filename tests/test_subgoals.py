@@ -128,7 +128,7 @@ def test_sidecar_round_trip_and_rerun_is_a_no_op(D, tmp_path, capsys):
     args = S.Args(dataset=path, embedder="state")
     side = S.label(path, args)
     demos = D.load_demos(path, ["robot0_eef_pos", "object"], "all")
-    want, _, _ = S.label_all(demos, args, has_images=False)
+    want, _, _, _ = S.label_all(demos, args, has_images=False)
     for c in S.SINGLE + list(S.DUAL):
         got = S.load_labels(path, c)
         for n in demos:
@@ -144,7 +144,7 @@ def test_sidecar_round_trip_and_rerun_is_a_no_op(D, tmp_path, capsys):
 
 def test_subgoal_variance_matches_a_direct_computation():
     feats = {n: np.zeros((5, 2)) for n in "abc"}           # all states alike: one group per anchor
-    groups = S.similar_state_groups(feats, eps=0.1, stride=5)
+    groups, _ = S.similar_state_groups(feats, eps=0.1, stride=5)
     assert len(groups) == 3 and all(len(g) == 3 for g in groups)
     values = {"a": np.array([[0.0], [1.0], [2.0], [3.0], [4.0]]), "b": np.array([[0.0], [0.0], [0.0], [6.0], [0.0]]),
               "c": np.array([[0.0], [0.0], [0.0], [0.0], [9.0]])}
@@ -158,7 +158,7 @@ def test_cli_label_variance_plot(D, tmp_path):
     run = lambda *a: subprocess.run([sys.executable, os.path.join(ROOT, "02_subgoals.py"), *a], cwd=ROOT,
                                     capture_output=True, text=True)
     assert run("label", path, "--embedder", "state").returncode == 0
-    r = run("variance", path, "--eps", "1.0")
+    r = run("variance", path)
     assert r.returncode == 0 and "time-1" in r.stdout, r.stderr[-1500:]
     assert run("plot", path, "--demo", "1").returncode == 0
     assert os.path.exists(str(tmp_path / "toy.variance.png")) and os.path.exists(str(tmp_path / "toy.timeline_demo_1.png"))
