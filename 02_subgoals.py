@@ -15,10 +15,11 @@ Sections
   5. Variance      Eq. 3 (reconstructed) per definition, table + bar plot (`variance`)
   6. Timeline      one demo's subgoal boundaries per definition, with frames (`plot`)
 
-Run
-  python 02_subgoals.py label data/coffee_image.hdf5 --defs all   # -> data/coffee_image.subgoals.hdf5
-  python 02_subgoals.py variance data/coffee_image.hdf5           # table + data/coffee_image.variance.png
-  python 02_subgoals.py plot data/coffee_image.hdf5 --demo 0      # data/coffee_image.timeline_demo_0.png
+Run (times for 50 Coffee demos with images on a 2-core laptop CPU)
+  python 02_subgoals.py label data/coffee_image.hdf5      # ~2.5 min (VIP training) -> data/coffee_image.subgoals.hdf5
+  python 02_subgoals.py variance data/coffee_image.hdf5   # ~20 s: table + data/coffee_image.variance.png
+  python 02_subgoals.py plot data/coffee_image.hdf5 --demo 0   # data/coffee_image.timeline_demo_0.png
+  A state-only file (no frames) labels in seconds with the `state` embedder.
 
 Imports 01_data.py; imported by 03_cvae.py and 05_train.py.
 """
@@ -58,7 +59,7 @@ class Args:
     """visual-II minimum temporal gap between selected subgoals (Eq. 10)"""
     embedder: str = "auto"
     """vip (train on agentview frames) | state (normalised object state) | auto | a weights file"""
-    vip_steps: int = 600
+    vip_steps: int = 1500
     """VIP training steps"""
     eps: float = 0.0
     """variance: grouping threshold in embedding space (0: the median nearest-neighbour distance)"""
@@ -210,7 +211,7 @@ def vip_loss(phi_0, phi_t, phi_t1, phi_g, gamma=0.98, r=-1.0):
     return term1 + term2
 
 
-def train_vip(frames, steps=600, batch=24, dim=32, lr=3e-4, seed=0, device="cpu"):
+def train_vip(frames, steps=1500, batch=24, dim=32, lr=3e-4, seed=0, device="cpu"):
     """Train a FrameEncoder with the VIP objective on the dataset's own agentview frames.
     Each sample: one demo, a start s, a step t in [s, e), t+1, and an end e > t (DESIGN.md 4).
     DEVIATION: VIP's official weights (ResNet-50 on Ego4D) cannot be downloaded here."""

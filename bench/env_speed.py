@@ -67,7 +67,7 @@ def lift(cameras):
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--image-steps", type=int, default=100)
+    p.add_argument("--image-steps", type=int, default=60)
     p.add_argument("--tasks", nargs="*", default=tasks.names())
     a = p.parse_args()
     rng = np.random.default_rng(0)
@@ -75,16 +75,25 @@ if __name__ == "__main__":
     lift_env = lift(False)
     lift_rate = rate(lift_env, rand, a.steps)
     lift_mj = mj_ceiling(lift_env.sim.model._model)
-    lift_cam = rate(lift(True), rand, a.image_steps)
+    lift_cam_env = lift(True)
+    lift_cam = rate(lift_cam_env, rand, a.image_steps)
     print(f"{'robosuite Lift':22s} {lift_rate:7.1f} steps/s   cameras(default path) {lift_cam:6.1f}   "
           f"mj_step ceiling {lift_mj:7.0f}", flush=True)
     for name in a.tasks:
         ep, env = D.run_episode(name, 0)
         acts = ep["actions"]
+        # Lift is re-measured right beside each task, with the same best-of-3, so a ratio
+        # compares two measurements taken under the same load
+        lift_rate = rate(lift_env, rand, a.steps)
         r = rate(env, acts, a.steps)
-        lift_rate = max(lift_rate, rate(lift_env, rand, a.steps, rounds=1))  # re-measured beside each task
         ceil = mj_ceiling(env.sim.model._model)
-        cam = rate(tasks.make(name, use_camera_obs=True, camera_size=84), acts, a.image_steps)
-        print(f"{name:22s} {r:7.1f} steps/s ({r / lift_rate:4.2f}x Lift)   cameras {cam:6.1f} "
-              f"({cam / lift_cam:4.2f}x Lift default cameras)   mj_step ceiling {ceil:7.0f} "
+        # robosuite's Lift does not re-bind its GL context before rendering: bind it here,
+        # or its frames would go to the last-created context (and come back 15x "faster")
+        lift_cam_env.sim._render_context_offscreen.gl_ctx.make_current()
+        lift_cam = rate(lift_cam_env, rand, a.image_steps)
+        cam_env = tasks.make(name, use_camera_obs=True, camera_size=84)
+        cam = rate(cam_env, acts, a.image_steps)
+        cam_env.close()
+        print(f"{name:22s} {r:7.1f} steps/s ({r / lift_rate:4.2f}x Lift {lift_rate:5.1f})   cameras {cam:6.1f} "
+              f"({cam / lift_cam:4.2f}x Lift default cameras {lift_cam:4.1f})   mj_step ceiling {ceil:7.0f} "
               f"({r / ceil:4.2f} of it)", flush=True)

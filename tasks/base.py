@@ -177,6 +177,8 @@ class TableTask(ManipulationEnv):
             # (with multisampling off, about 3x)
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        if ctx is not None:
+            ctx.gl_ctx.make_current()   # reset() renders the first frame next (see step())
 
     def _place_objects(self):
         """Sample the task's reset distribution with self.rng and write it into qpos."""
@@ -243,6 +245,11 @@ class TableTask(ManipulationEnv):
         self.cur_time += self.control_timestep
         self.sim.forward()
         reward, done, info = self._post_action(action)
+        ctx = self.sim._render_context_offscreen
+        if ctx is not None and self.use_camera_obs:
+            # robosuite makes a GL context current only when it creates it: with a second
+            # camera env in the process, frames would go to the other (maybe freed) context
+            ctx.gl_ctx.make_current()
         self._update_observables(force=True)
         return self._get_observations(), reward, done, info
 

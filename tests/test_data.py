@@ -208,3 +208,20 @@ def test_signals_keep_plan_order(D, tmp_path):
     with h5py.File(path, "r") as f:
         d = D.load_demo(f, "demo_0")
     assert list(d["signals"]) == ["insert_2", "grasp_1"] and d["plan"] == ep["plan"]
+
+
+def test_two_camera_envs_in_one_process_render_their_own_frames():
+    """A second env's GL context must not steal the first one's frames."""
+    import tasks
+    a = tasks.make("threading", use_camera_obs=True, camera_size=84)
+    a.rng = np.random.default_rng(0)
+    first = a.reset()["agentview_image"].copy()
+    b = tasks.make("coffee", use_camera_obs=True, camera_size=84)
+    b.rng = np.random.default_rng(0)
+    b.reset()
+    del b
+    import gc
+    gc.collect()
+    obs, _, _, _ = a.step(np.zeros(7))
+    assert np.abs(obs["agentview_image"].astype(int) - first).mean() < 10   # still the threading scene
+    assert obs["agentview_image"].std() > 5
