@@ -13,6 +13,7 @@ reward 1 on success, episode over at success or at the horizon; the low-dim `obj
 observation lists, per tracked body, its world position (3), quaternion xyzw (4), and its
 position (3) and quaternion (4) in the end-effector frame, then joint angles.
 """
+import gc
 import os
 import tempfile
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.objects import MujocoXMLObject
 from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.binding_utils import MjRenderContextOffscreen
 from robosuite.utils.observables import Observable, sensor
 
 TABLE_SIZE = (0.8, 0.8, 0.05)      # MimicGen D0: 0.8 x 0.8 table
@@ -106,6 +108,23 @@ def yaw_quat_wxyz(yaw):
 
 
 # ----------------------------------------------------------------------------- the env
+class OwnGLContext(MjRenderContextOffscreen):
+    """robosuite's offscreen render context, freed from inside its own GL context.
+
+    robosuite frees a context's MuJoCo GL objects (framebuffers, textures) in whatever GL
+    context is current; GL object names are per-context, so freeing one env's renderer
+    while another env's context is current deletes the other env's framebuffers (its
+    frames turn to noise). This one binds itself first.
+    """
+
+    def __del__(self):
+        try:
+            self.gl_ctx.make_current()
+        except Exception:
+            pass
+        super().__del__()
+
+
 class TableTask(ManipulationEnv):
     """A Panda at a 0.8 x 0.8 table; subclasses add objects, plan, success and expert."""
 
@@ -162,10 +181,11 @@ class TableTask(ManipulationEnv):
                              for k in ("left_fingerpad", "right_fingerpad")]
 
     def _reset_internal(self):
-        if self.fast_render and self.sim._render_context_offscreen is None:
-            # DESIGN.md 7 fast frames: no multisampling in the offscreen buffer (set before
-            # robosuite creates the render context below)
-            self.sim.model._model.vis.quality.offsamples = 0
+        if self.has_offscreen_renderer and self.sim._render_context_offscreen is None:
+            if self.fast_render:
+                # DESIGN.md 7 fast frames: no multisampling in the offscreen buffer
+                self.sim.model._model.vis.quality.offsamples = 0
+            OwnGLContext(self.sim, device_id=self.render_gpu_device_id)  # robosuite then reuses it
         super()._reset_internal()
         if not self.deterministic_reset:
             self._place_objects()
@@ -177,8 +197,6 @@ class TableTask(ManipulationEnv):
             # (with multisampling off, about 3x)
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        if ctx is not None:
-            ctx.gl_ctx.make_current()   # reset() renders the first frame next (see step())
 
     def _place_objects(self):
         """Sample the task's reset distribution with self.rng and write it into qpos."""
@@ -193,6 +211,23 @@ class TableTask(ManipulationEnv):
         self.sim.data.set_joint_qpos(joint, np.concatenate([pos, q]))
 
     # --- observations --------------------------------------------------------------------
+    def _update_observables(self, force=False):
+        """robosuite's, with this env's GL context bound first. robosuite makes a context
+        current only when it creates it, so with a second camera env in the process (or one
+        being garbage-collected, which unbinds every context) frames would be rendered into
+        the wrong context. The garbage collector is held off until the frames are read."""
+        ctx = self.sim._render_context_offscreen if self.use_camera_obs else None
+        if ctx is None:
+            return super()._update_observables(force)
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            ctx.gl_ctx.make_current()
+            super()._update_observables(force)
+        finally:
+            if enabled:
+                gc.enable()
+
     def _setup_observables(self):
         observables = super()._setup_observables()
 
@@ -245,11 +280,6 @@ class TableTask(ManipulationEnv):
         self.cur_time += self.control_timestep
         self.sim.forward()
         reward, done, info = self._post_action(action)
-        ctx = self.sim._render_context_offscreen
-        if ctx is not None and self.use_camera_obs:
-            # robosuite makes a GL context current only when it creates it: with a second
-            # camera env in the process, frames would go to the other (maybe freed) context
-            ctx.gl_ctx.make_current()
         self._update_observables(force=True)
         return self._get_observations(), reward, done, info
 
