@@ -340,10 +340,6 @@ class TableTask(ManipulationEnv):
     def eef_mat(self):
         return np.array(self.sim.data.site_xmat[self.eef_site]).reshape(3, 3)
 
-    @property
-    def gripper_opening(self):
-        return float(np.sum(np.abs(self.sim.data.qpos[self.robots[0]._ref_gripper_joint_pos_indexes["right"]])))
-
     @classmethod
     def env_args_static(cls, use_camera_obs=False, camera_size=84):
         """robomimic's env_args (the `data` attrs of a dataset) for this task."""
@@ -364,16 +360,6 @@ def rot_error(R_target, R_current):
 def rotz(a):
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def rotx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def roty(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
 class Expert:
