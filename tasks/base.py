@@ -430,6 +430,13 @@ class Expert:
         yield from self.move(lambda: T() * [1, 1, 0] + [0, 0, z], R, tol=0.015, phase=phase)
         yield from self.move(lambda: T() + up * clearance, R, tol=0.01, phase=phase)
 
+    def grasp(self, target, R, clearance, what, descend_fine=True, hold_steps=10, hold_fine=False):
+        """Top-down grasp: approach `clearance` above `target` (callable: the grip-site
+        position), descend onto it, and close the fingers for `hold_steps` steps."""
+        yield from self.approach(target, R, clearance, phase=f"reach {what}")
+        yield from self.move(target, R, tol=0.004, vmax=0.5, fine=descend_fine, phase=f"descend {what}")
+        yield from self.hold(target, R, grip=1.0, steps=hold_steps, fine=hold_fine)
+
     def hold(self, target, R=None, grip=-1.0, steps=8, fine=False):
         """Stay at a pose for a few steps (closing or opening the gripper)."""
         self.noise_scale = 0.25 if fine else 1.0

@@ -132,9 +132,7 @@ def grasp_pod(expert, R):
     env = expert.env
     up = np.array([0, 0, 1.0])
     grasp = lambda: env.pod_pos() + up * (POD_HH - 0.012)
-    yield from expert.approach(grasp, R, 0.08, phase="reach pod")
-    yield from expert.move(grasp, R, tol=0.004, vmax=0.5, phase="descend pod")
-    yield from expert.hold(grasp, R, grip=1.0, steps=10)
+    yield from expert.grasp(grasp, R, 0.08, "pod", descend_fine=False)
 
 
 def insert_pod(expert, R):

@@ -90,10 +90,7 @@ def open_drawer(expert, R, distance):
     """Grasp the handle from the top, pull it `distance` along the opening direction, let go."""
     env = expert.env
     up = np.array([0, 0, 1.0])
-    yield from expert.approach(env.handle_pos, R, 0.06, phase="reach handle")
-    yield from expert.move(lambda: env.handle_pos() + up * 0.004, R, tol=0.004, vmax=0.5, fine=True,
-                           phase="descend handle")
-    yield from expert.hold(lambda: env.handle_pos() + up * 0.004, R, grip=1.0, steps=8, fine=True)
+    yield from expert.grasp(lambda: env.handle_pos() + up * 0.004, R, 0.056, "handle", hold_steps=8, hold_fine=True)
     target_slide = -distance
     for _ in range(120):
         remaining = env.slide() - target_slide
@@ -110,9 +107,7 @@ def close_drawer(expert, R):
     """Grasp the handle and push the drawer shut, then let go and rise."""
     env = expert.env
     up = np.array([0, 0, 1.0])
-    yield from expert.approach(env.handle_pos, R, 0.06, phase="reach handle")
-    yield from expert.move(lambda: env.handle_pos() + up * 0.004, R, tol=0.004, vmax=0.5, fine=True)
-    yield from expert.hold(lambda: env.handle_pos() + up * 0.004, R, grip=1.0, steps=8, fine=True)
+    yield from expert.grasp(lambda: env.handle_pos() + up * 0.004, R, 0.056, "handle", hold_steps=8, hold_fine=True)
     for _ in range(120):
         if env.slide() > -0.002:
             break

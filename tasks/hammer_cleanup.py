@@ -93,9 +93,7 @@ class HammerCleanupExpert(Expert):
         # mid-handle: the ~2 cm finger pads stay clear of the wider head even with noise;
         # 1 cm up so the fingertips clear the table
         grip_at = lambda: env.body_pos("hammer_main") + axis() * 0.003 + up * 0.01
-        yield from self.approach(grip_at, R, 0.07, phase="reach hammer")
-        yield from self.move(grip_at, R, tol=0.004, vmax=0.5, fine=True, phase="descend hammer")
-        yield from self.hold(grip_at, R, grip=1.0, steps=10)
+        yield from self.grasp(grip_at, R, 0.07, "hammer")
         # centre of the strip between the open drawer's front wall and the cabinet front;
         # the hammer's extent is centred 1.5 cm from its origin toward the head
         # (along the opening direction from the drawer centre: front wall at 0.09, cabinet

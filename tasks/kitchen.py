@@ -169,9 +169,7 @@ class KitchenExpert(Expert):
     def grasp_pot(self, R):
         env = self.env
         site = lambda: np.array(env.sim.data.site_xpos[env.sim.model.site_name2id("pot_handle_n_site")])
-        yield from self.approach(site, R, 0.07, phase="reach pot")
-        yield from self.move(site, R, tol=0.004, vmax=0.5, fine=True, phase="descend pot")
-        yield from self.hold(site, R, grip=1.0, steps=10)
+        yield from self.grasp(site, R, 0.07, "pot")
 
     def script(self):
         env = self.env
@@ -185,9 +183,7 @@ class KitchenExpert(Expert):
         grip_bread = lambda: env.body_pos("bread_main") + up * 0.008
         # fingers across the bread's thin side: they need open only 5 cm to let go inside the pot
         R_bread = rotz(np.pi / 2 + self.rng.uniform(-0.05, 0.05)) @ self.R0
-        yield from self.approach(grip_bread, R_bread, 0.07, phase="reach bread")
-        yield from self.move(grip_bread, R_bread, tol=0.004, vmax=0.5, fine=True, phase="descend bread")
-        yield from self.hold(grip_bread, R_bread, grip=1.0, steps=10)
+        yield from self.grasp(grip_bread, R_bread, 0.07, "bread")
         yield from self.place("bread", lambda: env.body_pos("pot_main") + up * POT_HALF[2], BREAD_HALF[2],
                               lift_z=lift + 0.05, release_above=0.01, open_steps=5)
         yield from self.grasp_pot(R_pot)

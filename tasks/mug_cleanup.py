@@ -77,9 +77,7 @@ def rim_grasp(expert, key, yaw_of_handle):
     R = rotz(np.pi / 2 + expert.rng.uniform(-0.1, 0.1)) @ expert.R0
     r_mid = (MUG_R_IN + MUG_R_OUT) / 2
     rim = lambda: env.body_pos(f"{key}_main") + [r_mid * np.cos(alpha), r_mid * np.sin(alpha), MUG_HH - 0.012]
-    yield from expert.approach(rim, R, 0.07, phase="reach mug")
-    yield from expert.move(rim, R, tol=0.004, vmax=0.5, fine=True, phase="descend mug")
-    yield from expert.hold(rim, R, grip=1.0, steps=10)
+    yield from expert.grasp(rim, R, 0.07, "mug")
     return R
 
 
