@@ -346,6 +346,13 @@ def normalization_stats(demos, keys, std_floor=0.1):
     return stats
 
 
+def obs_vector(obs, stats, keys):
+    """Normalised low-dim observation, keys concatenated: (..., D) float32. The state that
+    the planner conditions on (s_t, g) and the policy reads, in training and at rollout."""
+    parts = [(np.asarray(obs[k], np.float32) - stats[k]["mean"]) / stats[k]["std"] for k in keys]
+    return np.concatenate(parts, -1).astype(np.float32)
+
+
 class SequenceDataset:
     """Length-`seq_len` windows over all demos, padded at episode ends as robomimic pads.
 
@@ -448,8 +455,10 @@ def build_parser(args_cls, description, commands, positional):
     doc = {line.strip().split(":")[0]: src[i + 1].strip().strip('"')
            for i, line in enumerate(src[:-1]) if ":" in line and not line.strip().startswith(('"', "#"))}
     p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("command", choices=commands)
-    p.add_argument(positional, nargs="?", default="", help=doc.get(positional, ""))
+    if commands:
+        p.add_argument("command", choices=commands)
+    if positional:
+        p.add_argument(positional, nargs="?", default="", help=doc.get(positional, ""))
     for name, f in args_cls.__dataclass_fields__.items():
         if name in ("command", positional):
             continue

@@ -1,0 +1,450 @@
+"""06 - Seeded evaluation: success rates (Table I), subgoal fluctuation, videos (paper Sec. V-B, V-D).
+
+The paper tests each policy with 500 rollouts, five seeds of 100, and reports the success
+rate per seed as mean +- std (Sec. V-D, Table I). Each rollout here draws an initial state
+from its seed, runs the task's scripted expert from it and takes the expert's final
+observation as the goal g, then restarts from the same state and lets the trained agent
+(05_train.py) act for the task's horizon: every goal is reachable and every rollout is
+reproducible from (seed, index) alone, whatever the number of worker processes.
+
+Subgoal fluctuation (Sec. V-B; the paper's measure is lost with Sec. III-B, DESIGN.md 6
+reconstructs it): each predicted subgoal is mapped to task progress, the normalised time
+index t / (T - 1) of its nearest demonstration frame; a step fluctuates when that progress
+drops by more than eta; a dual policy's step counts if either subgoal fluctuates.
+
+Sections
+  1. Names, seeds and the results store (one JSON record per task x obs x policy x seed x scale)
+  2. One rollout: expert goal, restart, agent; fluctuation
+  3. Worker processes
+  4. Evaluate a cell; the main command (trains what is missing first)
+  5. Sweep, Table I (Markdown + heat-map PNG), fluctuation summary
+  6. Videos: the agentview frame, the predicted subgoal beside it, the plan's progress
+
+Run
+  python 06_eval.py --policy pds-l1      # the main command: collect, label, train, evaluate
+  -> pds-l1  coffee  state  success 0.xx +- 0.xx  (3 seeds x 20 rollouts)     ~15 min on 2 cores
+  python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
+  python 06_eval.py table                # results/table.md, results/table.png
+  python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
+
+Imports 01_data.py, 02_subgoals.py, 05_train.py; imported by 07_pushing_sim.py.
+"""
+import dataclasses
+import glob
+import importlib
+import json
+import multiprocessing as mp
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+D = importlib.import_module("01_data")
+S = importlib.import_module("02_subgoals")
+T = importlib.import_module("05_train")
+
+
+@dataclass
+class Args:
+    command: str = "eval"
+    """eval | sweep | table"""
+    policy: str = "pds-l1"
+    """policy name (DESIGN.md 1b; paper spellings accepted)"""
+    task: str = "coffee"
+    """task name"""
+    obs: str = "state"
+    """state | image"""
+    scale: str = "course"
+    """course | paper (sizes, demos, seeds x rollouts)"""
+    seeds: int = 0
+    """evaluation seeds (0: the scale's default, 3 course / 5 paper)"""
+    rollouts: int = 0
+    """rollouts per seed (0: the scale's default, 20 course / 100 paper)"""
+    workers: int = 0
+    """worker processes (0: all cores); results do not depend on it"""
+    steps: int = 0
+    """training steps if the model has to be trained (0: the scale's default)"""
+    horizon: int = 0
+    """rollout horizon (0: the task's, MimicGen's eval horizon)"""
+    eta: float = 0.1
+    """fluctuation threshold on the drop in subgoal progress (reconstructed measure)"""
+    video: int = 0
+    """also write this many rollout videos (MP4) to results/videos"""
+    tasks: str = "coffee"
+    """sweep: comma-separated tasks"""
+    policies: str = "all"
+    """sweep: comma-separated policies, or all"""
+    results: str = "results"
+    """results folder"""
+    device: str = "cpu"
+    """cpu | cuda (training; rollouts run on the CPU workers)"""
+
+
+EVAL = {"course": (3, 20), "paper": (5, 100)}     # seeds x rollouts (Sec. V-D: 5 x 100)
+SEED_TAG = 2026                                   # keeps evaluation draws apart from collection's
+
+
+# ============================================================================ 1. Results store
+def commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def cell_path(results, task, obs, policy, seed, scale):
+    return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__seed{seed}.json")
+
+
+def write_json(path, obj):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".partial"
+    with open(tmp, "w") as f:
+        json.dump(obj, f)
+    os.replace(tmp, path)
+
+
+def load_cells(results):
+    out = []
+    for p in sorted(glob.glob(os.path.join(results, "cells", "*.json"))):
+        with open(p) as f:
+            out.append(json.load(f))
+    return out
+
+
+def summarise(records):
+    """Success per seed, then mean +- std over seeds (population std, as over the paper's five groups)."""
+    rates = np.array([np.mean([r["success"] for r in rec["rollouts"]]) for rec in records])
+    return float(rates.mean()), float(rates.std()), rates
+
+
+# ============================================================================ 2. One rollout
+def fluctuations(progress, eta=0.1):
+    """Steps t >= 1 at which any subgoal's progress drops by more than eta: progress (T, n_sub)."""
+    p = np.asarray(progress, float).reshape(len(progress), -1)
+    if len(p) < 2:
+        return 0
+    return int(((p[:-1] - p[1:]) > eta).any(1).sum())
+
+
+class ProgressMap:
+    """Predicted subgoal -> progress of the nearest training-demo frame (t / (T - 1))."""
+
+    def __init__(self, dataset, stats, image):
+        keys = ["agentview_image"] if image else D.LOW_DIM_KEYS
+        demos = D.load_demos(dataset, keys, "train")
+        self.image = image
+        if image:
+            self.frames = torch.as_tensor(np.concatenate([self._small(d["obs"]["agentview_image"]) for d in demos.values()]))
+        else:
+            self.frames = torch.as_tensor(np.concatenate([D.obs_vector(d["obs"], stats, keys) for d in demos.values()]))
+        self.progress = np.concatenate([np.arange(len(d["actions"])) / max(len(d["actions"]) - 1, 1) for d in demos.values()])
+
+    @staticmethod
+    def _small(frames):   # (N, 84, 84, 3) in 0-255 or [0, 1] -> (N, 21*21*3) in [0, 1], 4x4 mean-pooled
+        f = np.asarray(frames, np.float32)
+        f = f / 255.0 if f.max() > 1.5 else f
+        return f.reshape(len(f), 21, 4, 21, 4, 3).mean((2, 4)).reshape(len(f), -1)
+
+    def __call__(self, subgoals):
+        """subgoals: (n_sub, D) states or (n_sub, 84, 84, 3) frames -> (n_sub,) progress."""
+        q = torch.as_tensor(self._small(subgoals.cpu().numpy()) if self.image else subgoals.cpu().float())
+        return self.progress[torch.cdist(q, self.frames).argmin(1).numpy()]
+
+
+def initial_state(env, seed, i):
+    """Reset the env to rollout (seed, i)'s initial state: the draw depends on nothing else."""
+    env.rng = np.random.default_rng([seed, i, SEED_TAG])
+    return env.reset()
+
+
+def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
+    """One evaluation rollout. Returns its record; `frames` (a list) collects video frames."""
+    # the goal: the scripted expert's final observation from this initial state
+    obs = initial_state(env, seed, i)
+    expert = expert_cls(env, np.random.default_rng([seed, i, SEED_TAG, 1]))
+    goal_obs, expert_ok = obs, False
+    for _ in range(env.horizon):
+        a = expert.act()
+        if a is None:
+            break
+        goal_obs, _, done, info = env.step(a)
+        expert_ok = bool(info["success"])
+        if done:
+            break
+    # restart from the same state and let the agent act
+    obs = initial_state(env, seed, i)
+    torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
+    agent.reset(goal_obs)
+    success, progress, steps = False, [], 0
+    for steps in range(1, env.horizon + 1):
+        a = agent.act(obs)
+        if progress_map is not None and agent.subgoal is not None:
+            progress.append(np.round(progress_map(agent.subgoal[0]), 3).tolist())
+        if frames is not None:
+            frames.append(video_frame(env, obs, agent, steps))
+        obs, _, done, info = env.step(a)
+        success = bool(info["success"])
+        if done:
+            break
+    return {"i": i, "success": int(success), "steps": steps, "expert_success": int(expert_ok),
+            "fluctuations": fluctuations(progress) if progress else 0, "progress": progress}
+
+
+# ============================================================================ 3. Workers
+_W = {}
+
+
+def _init_worker(ckpt, task, eta, horizon):
+    torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
+    torch.set_flush_denormal(True)
+    import tasks
+    Env, Expert = tasks.get(task)
+    agent = T.Agent(ckpt)
+    image = agent.spec["image"]
+    _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), expert=Expert, agent=agent, eta=eta,
+              pm=ProgressMap(agent.args["dataset"], agent.stats, image) if agent.models["planner"] else None)
+
+
+def _run(job):
+    seed, i = job
+    r = rollout(_W["env"], _W["expert"], _W["agent"], seed, i, _W["pm"])
+    r["fluctuations"] = fluctuations(r["progress"], _W["eta"]) if r["progress"] else 0
+    return r
+
+
+def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0):
+    """Rollouts in `workers` spawned processes (always at least one, so that the numerics
+    are the same single-thread ones whatever the count); results in job order."""
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon)) as pool:
+        return list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout"))
+
+
+# ============================================================================ 4. Evaluate a cell
+def resolve(args):
+    import tasks
+    task = tasks.resolve(args.task)
+    policy = S.canonical(args.policy)
+    if args.scale not in EVAL:
+        raise KeyError(f"unknown scale {args.scale!r}; choose course or paper")
+    seeds, rollouts_ = EVAL[args.scale]
+    return dataclasses.replace(args, task=task, policy=policy, seeds=args.seeds or seeds,
+                               rollouts=args.rollouts or rollouts_, workers=args.workers or os.cpu_count() or 1)
+
+
+def train_args(args):
+    return T.resolve(T.Args(task=args.task, obs=args.obs, policy=args.policy, scale=args.scale, steps=args.steps,
+                            device=args.device, resume=True, workers=args.workers))
+
+
+def evaluate(args):
+    """Train if needed, then evaluate every seed not yet in the store; returns the records."""
+    args = resolve(args)
+    targs = train_args(args)
+    ckpt = os.path.join(targs.run, "checkpoint.pt")
+    if not os.path.exists(ckpt) or T.load_checkpoint(ckpt)["step"] < targs.steps:
+        T.train(targs)
+    records = []
+    for seed in range(args.seeds):
+        path = cell_path(args.results, args.task, args.obs, args.policy, seed, args.scale)
+        if os.path.exists(path):
+            with open(path) as f:
+                rec = json.load(f)
+            if len(rec["rollouts"]) == args.rollouts:
+                records.append(rec)
+                continue
+        t0 = time.time()
+        outs = run_rollouts(ckpt, args.task, [(seed, i) for i in range(args.rollouts)], args.workers, args.eta,
+                            f"{args.policy} {args.task} seed {seed}", args.horizon)
+        rec = {"task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": args.scale,
+               "commit": commit(), "args": dataclasses.asdict(args), "checkpoint": ckpt,
+               "success_rate": float(np.mean([o["success"] for o in outs])), "eta": args.eta,
+               "wall_s": round(time.time() - t0, 1), "rollouts": outs}
+        write_json(path, rec)
+        records.append(rec)
+    mean, std, _ = summarise(records)
+    print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
+          f"({args.seeds} seeds x {args.rollouts} rollouts)")
+    if args.video:
+        write_videos(args, ckpt)
+    return records
+
+
+# ============================================================================ 5. Sweep and Table I
+def sweep(args):
+    policies = T.POLICIES if args.policies == "all" else [S.canonical(p) for p in args.policies.split(",")]
+    for task in args.tasks.split(","):
+        for policy in policies:
+            evaluate(dataclasses.replace(args, task=task, policy=policy, video=0))
+
+
+def mark_extremes(means, stds):
+    """Table I's rule: the best is bold, the worst marked, only where it differs from every
+    other cell by more than its own std. Returns (best index or None, worst index or None)."""
+    m = np.asarray(means, float)
+    if len(m) < 2:
+        return None, None
+    order = np.argsort(m)
+    best, worst = order[-1], order[0]
+    return (int(best) if m[best] - m[order[-2]] > stds[best] else None,
+            int(worst) if m[order[1]] - m[worst] > stds[worst] else None)
+
+
+def table(args):
+    cells = load_cells(args.results)
+    if not cells:
+        raise D.DataError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
+    groups = {}
+    for c in cells:
+        groups.setdefault((c["task"], c["obs"], c["scale"]), {}).setdefault(c["policy"], []).append(c)
+    cols = [p for p in T.POLICIES if any(p in g for g in groups.values())]
+    lines = ["| task | obs | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+    grid = np.full((len(groups), len(cols)), np.nan)
+    for r, ((task, obs, scale), per) in enumerate(sorted(groups.items())):
+        stats = [summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
+        have = [j for j, s in enumerate(stats) if np.isfinite(s[0])]
+        b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
+        cells_txt = []
+        for j, (m, s) in enumerate(stats):
+            grid[r, j] = m
+            t = "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
+            if b is not None and j == have[b]:
+                t = f"**{t}**"
+            if w is not None and j == have[w]:
+                t = f"{t} (worst)"
+            cells_txt.append(t)
+        lines.append(f"| {task}{'' if scale == 'course' else ' (' + scale + ')'} | {obs} | " + " | ".join(cells_txt) + " |")
+    lines.append("| average | | " + " | ".join(f"{np.nanmean(grid[:, j]):.2f}" for j in range(len(cols))) + " |")
+    fl = fluctuation_summary(cells)
+    text = "\n".join(lines) + "\n\n" + fl + "\n"
+    os.makedirs(args.results, exist_ok=True)
+    with open(os.path.join(args.results, "table.md"), "w") as f:
+        f.write(text)
+    heatmap(grid, cols, [f"{t} {o}" for t, o, _ in sorted(groups)], os.path.join(args.results, "table.png"))
+    print(text)
+    return text
+
+
+def fluctuation_summary(cells):
+    """Mean fluctuating steps per 100 rollout steps, single-subgoal vs dual (PDS) policies."""
+    rate = lambda cs: np.mean([r["fluctuations"] / max(r["steps"] - 1, 1) for c in cs for r in c["rollouts"]]) * 100
+    single = [c for c in cells if c["policy"] in S.SINGLE and c["policy"] != "goal"]
+    dual = [c for c in cells if c["policy"] in S.DUAL]
+    if not single or not dual:
+        return "Fluctuation: needs both single-subgoal and dual (pds-*) results."
+    s, d = rate(single), rate(dual)
+    more = f"{(s / d - 1) * 100:.0f}% more than" if d > 0 else "vs"
+    return (f"Fluctuation (steps per 100 whose subgoal progress drops > eta): single {s:.2f}, dual {d:.2f}; "
+            f"single-subgoal policies fluctuate {more} dual (paper: 49% more).")
+
+
+def heatmap(grid, cols, rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(1.1 * len(cols) + 2, 0.5 * len(rows) + 1.5))
+    ax.imshow(grid, cmap="viridis", vmin=0, vmax=1, aspect="auto")
+    ax.set_xticks(range(len(cols)), cols, rotation=45, ha="right")
+    ax.set_yticks(range(len(rows)), rows)
+    for (r, c), v in np.ndenumerate(grid):
+        if np.isfinite(v):
+            ax.text(c, r, f"{v:.2f}", ha="center", va="center", color="w" if v < 0.6 else "k", fontsize=8)
+    ax.set_title("success rate (Table I layout)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ============================================================================ 6. Videos
+def plan_text(env):
+    steps = env.plan()
+    done = [s.done(env) for s in steps]
+    n = int(np.argmin(done)) if not all(done) else len(steps)
+    nxt = steps[n].text if n < len(steps) else "all steps done"
+    return f"plan {n}/{len(steps)}: {nxt}"
+
+
+def video_frame(env, obs, agent, t, size=168):
+    """[agentview | predicted subgoal(s)] with the plan's progress written underneath."""
+    from PIL import Image, ImageDraw
+    up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
+    view = up(np.ascontiguousarray(obs["agentview_image"][::-1]))
+    panels = [view]
+    if agent.subgoal is not None and agent.spec["image"]:
+        for sg in agent.subgoal[0].cpu().numpy():
+            panels.append(up((sg[::-1] * 255).clip(0, 255).astype(np.uint8)))
+    elif agent.subgoal is not None and getattr(agent, "render_subgoal", None):
+        panels += [up(agent.render_subgoal(sg)) for sg in agent.subgoal[0]]
+    top = np.concatenate(panels, 1)
+    canvas = Image.new("RGB", (top.shape[1], size + 34), "white")
+    canvas.paste(Image.fromarray(top), (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    draw.text((4, size + 2), f"t={t}  " + plan_text(env), fill="black")
+    draw.text((4, size + 18), "observation | predicted subgoal" + ("s" if len(panels) > 2 else ""), fill="gray")
+    return np.asarray(canvas)
+
+
+class SubgoalRenderer:
+    """For state policies: show a predicted state subgoal as its nearest demo frame, rendered."""
+
+    def __init__(self, agent, env_cls):
+        with D.open_dataset(agent.args["dataset"]) as f:
+            names = D.masks(f)["train"]
+            demos = {n: D.load_demo(f, n, D.LOW_DIM_KEYS) for n in names}
+        self.x = torch.as_tensor(np.concatenate([D.obs_vector(d["obs"], agent.stats, D.LOW_DIM_KEYS) for d in demos.values()]))
+        self.states = np.concatenate([d["states"] for d in demos.values()])
+        self.models = sum([[d["model_file"]] * len(d["actions"]) for d in demos.values()], [])
+        self.env, self.model = env_cls(use_camera_obs=True), None
+
+    def __call__(self, sg):
+        k = int(torch.cdist(sg[None].cpu(), self.x).argmin())
+        model = self.models[k] if self.models[k] != self.model else None
+        self.model = self.models[k]
+        return np.ascontiguousarray(D.reset_to(self.env, self.states[k], model)["agentview_image"][::-1])
+
+
+def write_videos(args, ckpt):
+    import imageio
+    import tasks
+    Env, Expert = tasks.get(args.task)
+    agent = T.Agent(ckpt)
+    env = Env(use_camera_obs=True, horizon=args.horizon or None)
+    if not agent.spec["image"] and agent.models["planner"] is not None:
+        agent.render_subgoal = SubgoalRenderer(agent, Env)
+    out_dir = os.path.join(args.results, "videos")
+    os.makedirs(out_dir, exist_ok=True)
+    for i in range(args.video):
+        frames = []
+        r = rollout(env, Expert, agent, 0, i, frames=frames)
+        path = os.path.join(out_dir, f"{args.task}_{args.obs}_{args.policy}_seed0_{i}_{'success' if r['success'] else 'fail'}.mp4")
+        imageio.mimwrite(path, frames, fps=20, macro_block_size=1)
+        print(f"wrote {path}")
+
+
+def parse(argv=None):
+    p = D.build_parser(Args, __doc__.split("\n")[0], None, None)
+    p.add_argument("command", nargs="?", default="eval", choices=["eval", "sweep", "table"])
+    return Args(**vars(p.parse_args(argv)))
+
+
+def main(args):
+    if args.command == "table":
+        return table(args)
+    if args.command == "sweep":
+        return sweep(args)
+    return evaluate(args)
+
+
+if __name__ == "__main__":
+    try:
+        main(parse())
+    except (D.DataError, KeyError, T.TrainingError) as e:
+        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
+        sys.exit(2)

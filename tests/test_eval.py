@@ -1,0 +1,90 @@
+"""06_eval.py: rollouts independent of the worker count, the success arithmetic, Table I's
+marking rule, the fluctuation count, a resumed sweep, and clear errors."""
+import importlib
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+E = importlib.import_module("06_eval")
+T = importlib.import_module("05_train")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(coffee_file, tmp_path_factory):
+    """A 20-step pds-l1 checkpoint on the two-demo Coffee file (it acts badly, but it acts)."""
+    path, _ = coffee_file
+    run = str(tmp_path_factory.mktemp("run"))
+    T.train(T.Args(task="coffee", policy="pds-l1", dataset=path, run=run, steps=20, log_every=10))
+    return os.path.join(run, "checkpoint.pt")
+
+
+def test_rollouts_do_not_depend_on_worker_count(tiny_run):
+    jobs = [(0, 0), (0, 1), (1, 0)]
+    one = E.run_rollouts(tiny_run, "coffee", jobs, 1, 0.1, "1 worker", horizon=40)
+    two = E.run_rollouts(tiny_run, "coffee", jobs, 2, 0.1, "2 workers", horizon=40)
+    assert one == two
+    assert all(len(r["progress"]) == r["steps"] == 40 for r in one)       # a planner subgoal every step
+    assert one[0]["progress"] != one[1]["progress"]                      # different initial states
+
+
+def test_success_arithmetic_on_hand_made_records():
+    rec = lambda outcomes: {"rollouts": [{"success": s} for s in outcomes]}
+    mean, std, rates = E.summarise([rec([1, 1, 0, 0]), rec([1, 1, 1, 0]), rec([1, 0, 0, 0])])
+    np.testing.assert_allclose(rates, [0.5, 0.75, 0.25])
+    assert mean == pytest.approx(0.5)
+    assert std == pytest.approx(np.sqrt(((0.0) ** 2 + 0.25 ** 2 + 0.25 ** 2) / 3))
+
+
+def test_table_marking_rule():
+    # best 0.9 is more than its std (0.05) above the next (0.7): bold; worst 0.1 vs next 0.12: within std
+    assert E.mark_extremes([0.1, 0.7, 0.9, 0.12], [0.05, 0.1, 0.05, 0.05]) == (2, None)
+    # a big std on the best cell keeps it unmarked; the worst stands out
+    assert E.mark_extremes([0.1, 0.7, 0.75, 0.5], [0.02, 0.1, 0.2, 0.05]) == (None, 0)
+    assert E.mark_extremes([0.5], [0.1]) == (None, None)
+
+
+def test_fluctuation_count_by_hand():
+    # progress 0.1 0.3 0.15 0.2 0.05: drops of 0.15 (t=2) and 0.15 (t=4) exceed eta = 0.1
+    assert E.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.1) == 2
+    assert E.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.2) == 0
+    # dual: a step counts once if either subgoal drops
+    dual = [[0.1, 0.5], [0.3, 0.3], [0.1, 0.3], [0.2, 0.4]]
+    assert E.fluctuations(dual, eta=0.1) == 2                             # t=1 (second), t=2 (first)
+
+
+def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    os.makedirs("runs/coffee/state/pds-l1")
+    os.symlink(tiny_run, "runs/coffee/state/pds-l1/checkpoint.pt")
+    args = E.Args(policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30, results=str(tmp_path / "res"))
+    done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course",
+            "rollouts": [{"i": 0, "success": 1, "steps": 5, "fluctuations": 0, "progress": []}]}
+    E.write_json(E.cell_path(args.results, "coffee", "state", "pds-l1", 0, "course"), done)
+    calls = []
+    real = E.run_rollouts
+    monkeypatch.setattr(E, "run_rollouts", lambda ckpt, task, jobs, *a, **k: calls.append(jobs) or real(ckpt, task, jobs, *a, **k))
+    recs = E.evaluate(args)
+    assert calls == [[(1, 0)]]                                           # seed 0 was not redone
+    assert recs[0]["rollouts"][0]["success"] == 1 and recs[1]["seed"] == 1
+    again = E.evaluate(args)
+    assert calls == [[(1, 0)]] and again == recs                         # nothing redone at all
+    with open(E.cell_path(args.results, "coffee", "state", "pds-l1", 1, "course")) as f:
+        rec = json.load(f)
+    assert rec["commit"] and rec["args"]["rollouts"] == 1
+    text = E.table(args)
+    assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
+
+
+def test_clear_errors(tmp_path):
+    r = subprocess.run([sys.executable, "06_eval.py", "--policy", "visual-3"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown subgoal definition 'visual-3'" in r.stderr
+    with pytest.raises(Exception, match="no checkpoint at"):
+        T.Agent(str(tmp_path / "missing.pt"))
+    with pytest.raises(Exception, match="no results"):
+        E.table(E.Args(results=str(tmp_path / "empty")))

@@ -1,0 +1,167 @@
+"""03_cvae.py, 04_policy.py, 05_train.py: densities against torch.distributions, the
+cyclical schedule against its formula, the planner's modes, a tiny joint training run,
+bit-for-bit resume after a crash, and checkpoints loading in a fresh process."""
+import dataclasses
+import importlib
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+import torch.distributions as td
+
+from conftest import ROOT
+
+C = importlib.import_module("03_cvae")
+P = importlib.import_module("04_policy")
+T = importlib.import_module("05_train")
+
+
+def mixture(logits, mu, scale):
+    return td.MixtureSameFamily(td.Categorical(logits=logits), td.Independent(td.Normal(mu, scale), 1))
+
+
+def test_gmm_kl_single_sample_matches_torch_distributions():
+    g = torch.Generator().manual_seed(0)
+    B, K, Z = 3, 4, 5
+    q_mu, q_logvar = torch.randn(B, Z, generator=g), torch.randn(B, Z, generator=g) * 0.3
+    logits, p_mu, p_logvar = torch.randn(B, K, generator=g), torch.randn(B, K, Z, generator=g), torch.randn(B, K, Z, generator=g) * 0.3
+    q = td.Independent(td.Normal(q_mu, torch.exp(0.5 * q_logvar)), 1)
+    p = mixture(logits, p_mu, torch.exp(0.5 * p_logvar))
+    # per sample: the estimate is exactly log q(z) - log p(z)
+    z = q.sample((7,), )                                                     # (7, B, Z)
+    ours = torch.stack([C.kl_single_sample(zi, q_mu, q_logvar, logits, p_mu, p_logvar) for zi in z])
+    torch.testing.assert_close(ours, q.log_prob(z) - p.log_prob(z), rtol=1e-5, atol=1e-5)
+    # in expectation: our estimator over many samples vs an independent Monte Carlo estimate
+    n = 40_000
+    z1 = q_mu + torch.exp(0.5 * q_logvar) * torch.randn(n, B, Z, generator=g)
+    ours_mc = C.kl_single_sample(z1.flatten(0, 1), q_mu.repeat(n, 1), q_logvar.repeat(n, 1), logits.repeat(n, 1),
+                                 p_mu.repeat(n, 1, 1), p_logvar.repeat(n, 1, 1)).view(n, B).mean(0)
+    z2 = q.sample((n,))
+    ref = (q.log_prob(z2) - p.log_prob(z2)).mean(0)
+    assert torch.all(ref > 0)
+    torch.testing.assert_close(ours_mc, ref, rtol=0.03, atol=0.05)
+
+
+def test_policy_gmm_log_likelihood_matches_torch_distributions():
+    torch.manual_seed(0)
+    head = P.GMMHead(16, act_dim=7, modes=5)
+    h, a = torch.randn(4, 3, 16), torch.rand(4, 3, 7) * 2 - 1
+    logits, mu, std = head(h)
+    assert torch.all(mu.abs() < 1) and torch.all(std >= P.MIN_STD)
+    ref = mixture(logits, mu, std).log_prob(a)
+    torch.testing.assert_close(P.gmm_log_prob(a, logits, mu, std), ref, rtol=1e-6, atol=1e-6)
+
+
+def test_cyclical_beta_formula():
+    # T = 100, M = 4 -> period 25; R = 0.5 -> beta ramps over 12.5 steps then stays at max
+    got = [C.cyclical_beta(s, 100, 4, 0.5, 2.0) for s in (0, 6, 12, 13, 24, 25, 30, 99)]
+    want = [0.0, 2 * 6 / 12.5, 2 * 12 / 12.5, 2.0, 2.0, 0.0, 2 * 5 / 12.5, 2.0]
+    np.testing.assert_allclose(got, want)
+
+
+def test_planner_dual_latent_and_prior_mode():
+    torch.manual_seed(0)
+    net = C.Planner(obs_dim=6, n_sub=2, latent=8, modes=3, hidden=(16, 16))
+    s, g, sub = torch.randn(5, 6), torch.randn(5, 6), torch.randn(5, 2, 6)
+    l, loss, info, recon = net(s, g, sub, beta=0.5)
+    assert l.shape == (5, 8) and recon.shape == (5, 2, 6)                    # one latent, both subgoals
+    torch.testing.assert_close(loss, info["recon"] + 0.5 * info["kl"])
+    l_plan, dec = net.plan(s, g)
+    logits, mu, _ = net.prior(net.condition(s, g))
+    torch.testing.assert_close(l_plan, mu[torch.arange(5), logits.argmax(-1)])   # top mode's mean
+    torch.testing.assert_close(dec, net.decode(l_plan, net.condition(s, g)))
+
+
+def test_image_modality_joint_loss_has_every_term():
+    torch.manual_seed(0)
+    B, L = 2, 3
+    spec = {"policy": "pds-l1", "image": True, "obs_dim": 20, "proprio_dim": 9, "n_sub": 2, "latent": 8,
+            "modes": 3, "planner_hidden": [16], "hidden": 16, "layers": 1, "gmm_modes": 2, "seq_len": 10,
+            "sigma": 0.1, "batch": B}
+    models = T.build_models(spec)
+    frames = lambda *shape: torch.randint(0, 256, (*shape, 84, 84, 3), dtype=torch.uint8)
+    batch = {"s": frames(B, L), "g": frames(B, L), "sub": frames(B, L, 2), "actions": torch.rand(B, L, 7) * 2 - 1,
+             "pad_mask": torch.ones(B, L, dtype=torch.bool), "vip": frames(4, B),
+             "obs": {"proprio": torch.randn(B, L, 9), "agentview_image": frames(B, L), "robot0_eye_in_hand_image": frames(B, L)}}
+    args = T.Args(policy="pds-l1", obs="image", gan_weight=0.1)
+    loss, terms, d_loss = T.joint_loss(models, batch, 1.0, args, spec)
+    assert set(terms) == {"recon", "kl", "gan", "vip", "policy_nll"}
+    loss.backward()
+    d_loss.backward()
+    assert models["planner"].encoder.net[0].weight.grad.abs().sum() > 0    # the shared encoder learns
+
+
+def test_loss_guard_names_term_and_step(tmp_path):
+    with pytest.raises(T.TrainingError, match=r"'kl' is nan at step 7"):
+        T.check_terms({"recon": torch.tensor(1.0), "kl": torch.tensor(float("nan"))}, 7, str(tmp_path / "c.pt"))
+    with pytest.raises(T.TrainingError, match=r"'recon' is 1e\+09 at step 3"):
+        T.check_terms({"recon": torch.tensor(1e9)}, 3, str(tmp_path / "c.pt"))
+
+
+def run_train(*extra, env=None):
+    return subprocess.run([sys.executable, "05_train.py", *extra], cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def params(path):
+    ck = torch.load(path, weights_only=True)   # plain state_dicts: no pickled classes
+    return {f"{m}.{k}": v for m, sd in ck["models"].items() for k, v in sd.items()}, ck
+
+
+def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp_path):
+    path, _ = coffee_file
+    common = ["--task", "coffee", "--policy", "pds-l1", "--dataset", path, "--steps", "30",
+              "--ckpt-every", "10", "--log-every", "5", "--lr", "3e-3"]
+    a = run_train(*common, "--run", str(tmp_path / "a"))
+    assert a.returncode == 0, a.stderr[-2000:]
+    # the loss falls
+    import csv
+    rows = list(csv.DictReader(open(tmp_path / "a" / "losses.csv")))
+    assert float(rows[-1]["policy_nll"]) < float(rows[0]["policy_nll"]) - 1.0
+    assert float(rows[-1]["recon"]) < float(rows[0]["recon"])
+    assert (tmp_path / "a" / "losses.png").exists()
+    # a crash at step 25 (the last checkpoint is step 20), then --resume
+    b = run_train(*common, "--run", str(tmp_path / "b"), "--kill-at", "25")
+    assert b.returncode != 0
+    assert params(tmp_path / "b" / "checkpoint.pt")[1]["step"] == 20
+    b2 = run_train(*common, "--run", str(tmp_path / "b"), "--resume")
+    assert b2.returncode == 0, b2.stderr[-2000:]
+    pa, ca = params(tmp_path / "a" / "checkpoint.pt")
+    pb, cb = params(tmp_path / "b" / "checkpoint.pt")
+    assert ca["step"] == cb["step"] == 30
+    for k in pa:
+        assert torch.equal(pa[k], pb[k]), k                                  # bit for bit
+    rows_b = list(csv.DictReader(open(tmp_path / "b" / "losses.csv")))
+    assert [r["step"] for r in rows_b] == [r["step"] for r in rows]          # no duplicated log rows
+    # rerunning without --resume on a finished run is a no-op; on an unfinished one, a clear error
+    assert "complete" in run_train(*common, "--run", str(tmp_path / "a")).stdout
+    # a fresh process loads the checkpoint and acts exactly as this one does
+    code = ("import importlib, torch, numpy as np, sys; T = importlib.import_module('05_train');"
+            "ag = T.Agent(sys.argv[1]); import h5py;"
+            "f = h5py.File(sys.argv[2]); o = {k: f['data/demo_0/obs'][k][5] for k in f['data/demo_0/obs']};"
+            "g = {k: f['data/demo_0/obs'][k][-1] for k in f['data/demo_0/obs']};"
+            "ag.reset(g); torch.manual_seed(0); print(repr(ag.act(o).tolist()))")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "a" / "checkpoint.pt"), path],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    import h5py
+    with h5py.File(path) as f:
+        o = {k: f["data/demo_0/obs"][k][5] for k in f["data/demo_0/obs"]}
+        g = {k: f["data/demo_0/obs"][k][-1] for k in f["data/demo_0/obs"]}
+    ag = T.Agent(str(tmp_path / "a" / "checkpoint.pt"))
+    ag.reset(g)
+    torch.manual_seed(0)
+    act = ag.act(o)
+    assert act.shape == (7,) and np.all(np.abs(act) <= 1)
+    np.testing.assert_allclose(eval(out.stdout.strip().splitlines()[-1]), act, atol=1e-6)
+
+
+def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
+    r = run_train("--policy", "time-3", "--run", str(tmp_path / "x"))
+    assert r.returncode == 2 and "unknown subgoal definition 'time-3'" in r.stderr
+    with pytest.raises(Exception, match="no checkpoint at"):
+        T.Agent(str(tmp_path / "nothing.pt"))
+    assert dataclasses.replace(T.resolve(T.Args(policy="PDS-l1")), steps=1).policy == "pds-l1"
