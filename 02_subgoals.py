@@ -23,6 +23,7 @@ Run (times for 50 Coffee demos with images on a 2-core laptop CPU)
 
 Imports 01_data.py; imported by 03_cvae.py and 05_train.py.
 """
+import dataclasses
 import importlib
 import json
 import os
@@ -263,6 +264,8 @@ def embeddings(demos, args, has_images):
     frames = {n: d["obs"]["agentview_image"] for n, d in demos.items()}
     if kind == "vip":
         enc = train_vip(frames, args.vip_steps, seed=args.seed, device=args.device)
+        # kept for 03_cvae.py, whose image encoder it can initialise (Sec. IV-B: VIP features)
+        torch.save(enc.state_dict(), vip_weights_path(args.dataset))
     else:
         if not os.path.exists(kind):
             raise D.DataError(f"no embedder weights at {kind}; pass vip, state, auto or a FrameEncoder state_dict file.")
@@ -275,6 +278,10 @@ def embeddings(demos, args, has_images):
 # ============================================================================ 4. Labelling
 def sidecar_path(dataset):
     return os.path.splitext(dataset)[0] + ".subgoals.hdf5"
+
+
+def vip_weights_path(dataset):
+    return os.path.splitext(dataset)[0] + ".vip.pt"
 
 
 def fingerprint(dataset, args):
@@ -314,7 +321,7 @@ def label(dataset, args):
                 print(f"{path} is up to date")
                 return path
     demos = D.load_demos(dataset, ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else []), "all")
-    labels, uvd_points, kind, emb = label_all(demos, args, has_images)
+    labels, uvd_points, kind, emb = label_all(demos, dataclasses.replace(args, dataset=dataset), has_images)
     tmp = path + ".partial"
     with h5py.File(tmp, "w") as f:
         f.attrs["fingerprint"] = fp

@@ -170,7 +170,7 @@ class Planner(nn.Module):
     subgoals (n_sub = 2 for a dual definition: one latent, both reconstructed)."""
 
     def __init__(self, obs_dim, n_sub=1, latent=64, modes=10, hidden=(300, 400), sigma=0.1,
-                 image=False, embed_dim=64):
+                 image=False, embed_dim=32):
         super().__init__()
         self.image, self.n_sub, self.sigma, self.latent = image, n_sub, sigma, latent
         if image:

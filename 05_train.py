@@ -132,7 +132,8 @@ def prepare(args):
         name = D.env_args(f).get("task") or D.env_args(f)["env_name"]
         if tasks.resolve(name) != args.task:
             raise D.DataError(f"{args.dataset} holds {name}, not {args.task}; pass --dataset or --task to match.")
-    S.label(args.dataset, S.Args(dataset=args.dataset, seed=args.seed, device=args.device))
+    if not os.path.exists(S.sidecar_path(args.dataset)):   # labels made by hand with other options are kept
+        S.label(args.dataset, S.Args(dataset=args.dataset, seed=args.seed, device=args.device))
 
 
 # ============================================================================ 3. Training arrays
@@ -322,6 +323,11 @@ def train(args):
         env_args = D.env_args(f)
     spec = model_spec(args, data, stats)
     models = build_models(spec)
+    vip = S.vip_weights_path(args.dataset)
+    if spec["image"] and models["planner"] is not None and os.path.exists(vip) and not args.resume:
+        # Sec. IV-B: the shared encoder starts from the VIP-trained one of 02_subgoals.py
+        models["planner"].encoder.load_state_dict(torch.load(vip, map_location="cpu", weights_only=True))
+        print(f"planner image encoder initialised from {vip}")
     for m in models.values():
         if m is not None:
             m.to(args.device).train()

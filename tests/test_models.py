@@ -165,3 +165,37 @@ def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     with pytest.raises(Exception, match="no checkpoint at"):
         T.Agent(str(tmp_path / "nothing.pt"))
     assert dataclasses.replace(T.resolve(T.Args(policy="PDS-l1")), steps=1).policy == "pds-l1"
+
+
+def test_image_run_starts_from_the_vip_encoder_and_acts(D, tmp_path):
+    """Synthetic frames: 02 labels with a (3-step) VIP embedder and keeps its weights; a
+    2-step image run of 05 initialises the planner's shared encoder from them; the
+    checkpoint acts on an image observation."""
+    S = importlib.import_module("02_subgoals")
+    rng = np.random.default_rng(0)
+    L = 24
+    eps = []
+    for i in range(2):
+        obs = {"robot0_eef_pos": rng.normal(size=(L, 3)), "robot0_eef_quat": rng.normal(size=(L, 4)),
+               "robot0_gripper_qpos": rng.normal(size=(L, 2)), "object": rng.normal(size=(L, 5)),
+               **{k: rng.integers(0, 256, (L, 84, 84, 3), dtype=np.uint8) for k in D.IMAGE_KEYS}}
+        eps.append({"obs": obs, "actions": rng.uniform(-1, 1, (L, 7)), "states": np.zeros((L, 3)),
+                    "rewards": np.zeros(L), "dones": np.eye(1, L, L - 1)[0], "model_file": "",
+                    "signals": {"a": (np.arange(L) >= 10).astype(int)}, "plan": [["a", "do a"]], "success": True})
+    path = str(tmp_path / "img.hdf5")
+    D.write_dataset(path, eps, {"env_name": "Coffee_D0"}, valid_frac=0.5)
+    S.label(path, S.Args(dataset=path, vip_steps=3))
+    vip = torch.load(S.vip_weights_path(path), weights_only=True)
+    run = str(tmp_path / "run")
+    T.train(T.Args(task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2, log_every=1))
+    ck = torch.load(os.path.join(run, "checkpoint.pt"), weights_only=True)
+    enc = {k[len("encoder."):]: v for k, v in ck["models"]["planner"].items() if k.startswith("encoder.")}
+    w0, w2 = vip["net.0.weight"], enc["net.0.weight"]
+    assert (w2 - w0).abs().max() < 0.01                                  # two Adam steps away from VIP's
+    fresh = importlib.import_module("03_cvae").Planner(10, 1, image=True).encoder.net[0].weight
+    assert (fresh - w0).abs().max() > 0.05                               # ... not from a fresh init
+    ag = T.Agent(os.path.join(run, "checkpoint.pt"))
+    o = {k: v[3] for k, v in eps[0]["obs"].items()}
+    ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
+    a = ag.act(o)
+    assert a.shape == (7,) and ag.subgoal.shape == (1, 2, 84, 84, 3)
