@@ -215,10 +215,10 @@ class Planner(nn.Module):
         info = {"recon": nll, "kl": kl, "mse": ((recon - target) ** 2).mean()}
         return l, nll + beta * kl, info, recon
 
-    @torch.no_grad()
-    def plan(self, s, g, sample=False):
+    @torch.inference_mode()
+    def plan(self, s, g, sample=False, decode=True):
         """l_t from the prior p(l | s_t, g): the mean of the most probable mode, or a sample
-        (mode by its weight, then the Gaussian). Returns (l_t (B, Z), decoded subgoals)."""
+        (mode by its weight, then the Gaussian). Returns (l_t (B, Z), decoded subgoals or None)."""
         c = self.condition(s, g)
         logits, mu, logvar = self.prior(c)
         if sample:
@@ -227,7 +227,7 @@ class Planner(nn.Module):
             l = mu[pick, k] + torch.exp(0.5 * logvar[pick, k]) * torch.randn_like(mu[pick, k])
         else:
             l = mu[torch.arange(len(mu)), logits.argmax(-1)]                 # (B, Z)
-        return l, self.decode(l, c)
+        return l, (self.decode(l, c) if decode else None)
 
 
 def discriminator_losses(disc, fake, real):

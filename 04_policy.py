@@ -152,7 +152,7 @@ class Policy(nn.Module):
     def reset(self):
         self._state, self._t = None, 0
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs, cond):
         """One action for one step (obs as the encoder takes it, without the (B, T) axes).
         Low-noise eval: every std is 1e-4, a mode is drawn by its weight."""
@@ -160,10 +160,32 @@ class Policy(nn.Module):
             self._state = None                      # DESIGN.md 5: reset every 10 steps, as trained
         self._t += 1
         add_bt = (lambda v: v[None, None]) if not isinstance(obs, dict) else (lambda v: {k: x[None, None] for k, x in v.items()})
-        (logits, mu, _), self._state = self.distribution(add_bt(obs), cond[None, None], self._state)
-        k = torch.distributions.Categorical(logits=logits[0, 0]).sample()
-        a = mu[0, 0, k] + LOW_NOISE_STD * torch.randn_like(mu[0, 0, k])
+        x = torch.cat([self.encoder(add_bt(obs))[0], cond[None]], -1)      # (1, F + C)
+        h, self._state = lstm_step(self.rnn, x, self._state)                # (1, H)
+        logits, mu, _ = self.head(h[0])
+        k = torch.multinomial(torch.softmax(logits, -1), 1)[0]              # a mode, by its weight
+        a = mu[k] + LOW_NOISE_STD * torch.randn_like(mu[k])
         return a.clamp(-1, 1).cpu().numpy()
+
+
+def lstm_step(rnn, x, state=None):
+    """One time step of a multi-layer nn.LSTM written out (PyTorch's gate order i, f, g, o):
+        [i, f, g, o] = W_ih x + b_ih + W_hh h + b_hh;  c' = s(f) c + s(i) tanh(g);  h' = s(o) tanh(c')
+    the same numbers as rnn(x[:, None], state), about 4x faster for one step on a CPU, where
+    the policy must keep up with the simulator (bench/eval_speed.py). x (B, F) -> h' (B, H)."""
+    L, H = rnn.num_layers, rnn.hidden_size
+    if state is None:
+        state = (x.new_zeros(L, len(x), H), x.new_zeros(L, len(x), H))
+    hs, cs = [], []
+    for k in range(L):
+        w_ih, w_hh = getattr(rnn, f"weight_ih_l{k}"), getattr(rnn, f"weight_hh_l{k}")
+        gates = torch.addmm(getattr(rnn, f"bias_ih_l{k}") + getattr(rnn, f"bias_hh_l{k}"), x, w_ih.t())
+        i, f, g, o = gates.addmm_(state[0][k], w_hh.t()).chunk(4, 1)
+        c = torch.sigmoid(f) * state[1][k] + torch.sigmoid(i) * torch.tanh(g)
+        x = torch.sigmoid(o) * torch.tanh(c)
+        hs.append(x)
+        cs.append(c)
+    return x, (torch.stack(hs), torch.stack(cs))
 
 
 # ============================================================================ 4. Standalone

@@ -427,10 +427,11 @@ class Agent:
     """A trained checkpoint as a policy: `reset(goal_obs)`, then `act(obs)` per step. The
     planner re-plans l_t from the prior at every step; `subgoal` holds its decoded subgoal(s)."""
 
-    def __init__(self, ckpt_path, device="cpu", sample=False):
+    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True):
+        torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
         ck = load_checkpoint(ckpt_path, device)
         self.spec, self.stats, self.env_args, self.args = ck["spec"], ck["stats"], ck["env_args"], ck["args"]
-        self.device, self.sample = device, sample
+        self.device, self.sample, self.decode = device, sample, decode
         self.models = build_models(self.spec)
         for k, sd in ck["models"].items():
             self.models[k].load_state_dict(sd)
@@ -452,11 +453,11 @@ class Agent:
         self.models["policy"].reset()
         self.subgoal = None
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs):
         s, pol_obs = self._inputs(obs)
         if self.models["planner"] is not None:
-            l, self.subgoal = self.models["planner"].plan(s[None], self.g[None], self.sample)
+            l, self.subgoal = self.models["planner"].plan(s[None], self.g[None], self.sample, self.decode)
             cond = l[0]                                                      # l_t from the prior
         else:
             cond = self.models["goal_encoder"](self.g[None])[0]

@@ -199,3 +199,25 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(D, tmp_path):
     ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
     a = ag.act(o)
     assert a.shape == (7,) and ag.subgoal.shape == (1, 2, 84, 84, 3)
+
+
+def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
+    torch.manual_seed(0)
+    rnn = torch.nn.LSTM(6, 8, 2, batch_first=True)
+    x = torch.randn(3, 4, 6)
+    ref, (h_ref, c_ref) = rnn(x)
+    state, outs = None, []
+    with torch.no_grad():
+        for t in range(4):
+            h, state = P.lstm_step(rnn, x[:, t], state)
+            outs.append(h)
+    torch.testing.assert_close(torch.stack(outs, 1), ref.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(state[0], h_ref.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(state[1], c_ref.detach(), rtol=1e-5, atol=1e-6)
+    # act() over 12 steps: the LSTM restarts at step 10, so step 11 sees only steps 10-11
+    pol = P.Policy(obs_dim=4, cond_dim=2, hidden=8, layers=2, modes=3, seq_len=10)
+    obs, cond = torch.randn(12, 4), torch.randn(12, 2)
+    for t in range(12):
+        a = pol.act(obs[t], cond[t])
+    (logits, mu, _), _ = pol.distribution(obs[None, 10:], cond[None, 10:])
+    assert min(np.abs(a - m.numpy()).max() for m in mu[0, -1].detach()) < 1e-3   # one of the last step's modes
