@@ -292,7 +292,10 @@ def plot_losses(csv_path, png_path):
     fig, axes = plt.subplots(1, len(cols), figsize=(3.2 * len(cols), 2.8))
     step = [int(r["step"]) for r in rows]
     for ax, c in zip(np.atleast_1d(axes), cols):
-        ax.plot(step, [float(r[c]) if r[c] else np.nan for r in rows])
+        y = np.array([float(r[c]) if r[c] else np.nan for r in rows])
+        ax.plot(step, y)
+        if np.nanmin(y) > 0 and np.nanmax(y) > 100 * np.nanmin(y):
+            ax.set_yscale("log")                 # the reconstruction term falls by orders of magnitude
         ax.set_title(c)
         ax.set_xlabel("step")
     fig.tight_layout()
