@@ -182,13 +182,14 @@ def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
     obs = initial_state(env, seed, i)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
     agent.reset(goal_obs)
-    success, progress, steps = False, [], 0
+    success, progress, steps, n_done = False, [], 0, 0
     for steps in range(1, env.horizon + 1):
         a = agent.act(obs)
         if progress_map is not None and agent.subgoal is not None:
             progress.append(np.round(progress_map(agent.subgoal[0]), 3).tolist())
         if frames is not None:
-            frames.append(video_frame(env, obs, agent, steps))
+            n_done = plan_progress(env, n_done)
+            frames.append(video_frame(env, obs, agent, steps, n_done))
         obs, _, done, info = env.step(a)
         success = bool(info["success"])
         if done:
@@ -363,31 +364,36 @@ def heatmap(grid, cols, rows, path):
 
 
 # ============================================================================ 6. Videos
-def plan_text(env):
+def plan_progress(env, n):
+    """Language-plan steps done so far, latched in plan order (as subtask_term_signals'
+    first firings): step n counts once its predicate has held, even if it later stops."""
     steps = env.plan()
-    done = [s.done(env) for s in steps]
-    n = int(np.argmin(done)) if not all(done) else len(steps)
-    nxt = steps[n].text if n < len(steps) else "all steps done"
-    return f"plan {n}/{len(steps)}: {nxt}"
+    while n < len(steps) and steps[n].done(env):
+        n += 1
+    return n
 
 
-def video_frame(env, obs, agent, t, size=168):
-    """[agentview | predicted subgoal(s)] with the plan's progress written underneath."""
+def video_frame(env, obs, agent, t, n_done, size=168):
+    """[agentview | predicted subgoal(s)], each panel labelled, and the plan's progress."""
     from PIL import Image, ImageDraw
     up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
-    view = up(np.ascontiguousarray(obs["agentview_image"][::-1]))
-    panels = [view]
+    panels, names = [up(np.ascontiguousarray(obs["agentview_image"][::-1]))], ["observation"]
+    pol = agent.spec["policy"]
+    parts = ["time-1", S.DUAL[pol]] if pol in S.DUAL else [pol]
     if agent.subgoal is not None and agent.spec["image"]:
-        for sg in agent.subgoal[0].cpu().numpy():
-            panels.append(up((sg[::-1] * 255).clip(0, 255).astype(np.uint8)))
+        panels += [up((sg[::-1] * 255).clip(0, 255).astype(np.uint8)) for sg in agent.subgoal[0].cpu().numpy()]
+        names += [f"{p} subgoal (decoded)" for p in parts]
     elif agent.subgoal is not None and getattr(agent, "render_subgoal", None):
         panels += [up(agent.render_subgoal(sg)) for sg in agent.subgoal[0]]
-    top = np.concatenate(panels, 1)
-    canvas = Image.new("RGB", (top.shape[1], size + 34), "white")
-    canvas.paste(Image.fromarray(top), (0, 0))
+        names += [f"{p} subgoal (nearest demo)" for p in parts]
+    steps = env.plan()
+    todo = steps[n_done].text if n_done < len(steps) else "all steps done"
+    canvas = Image.new("RGB", (size * len(panels), size + 34), "white")
+    canvas.paste(Image.fromarray(np.concatenate(panels, 1)), (0, 0))
     draw = ImageDraw.Draw(canvas)
-    draw.text((4, size + 2), f"t={t}  " + plan_text(env), fill="black")
-    draw.text((4, size + 18), "observation | predicted subgoal" + ("s" if len(panels) > 2 else ""), fill="gray")
+    for k, name in enumerate(names):
+        draw.text((4 + k * size, size + 18), name[:30], fill="gray")
+    draw.text((4, size + 2), f"t={t}  plan {n_done}/{len(steps)} done; now: {todo}", fill="black")
     return np.asarray(canvas)
 
 

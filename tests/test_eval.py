@@ -88,3 +88,12 @@ def test_clear_errors(tmp_path):
         T.Agent(str(tmp_path / "missing.pt"))
     with pytest.raises(Exception, match="no results"):
         E.table(E.Args(results=str(tmp_path / "empty")))
+
+
+def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
+    import imageio
+    E.write_videos(E.Args(policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
+    (path,) = [os.path.join(tmp_path, "videos", f) for f in os.listdir(tmp_path / "videos")]
+    frames = [f for f in imageio.get_reader(path)]   # (list() trips on the reader's length hint)
+    assert path.endswith(".mp4") and len(frames) == 6
+    assert frames[0].shape[1] == 3 * 168                                 # observation | time-I | language-I
