@@ -6,18 +6,18 @@ fingers and pushes the box onto a blue goal point on the table. Push2 puts a sec
 
 The paper gives no dimensions; these are stated here. Box: 10 x 10 x 6 cm, 240 g (wider than the open gripper, so both fingertips push one face), start
 x in [-0.08, 0.04], y in [-0.22, -0.14] (the paper stresses the randomness of the start).
-Goal point: (0.0, 0.16) (Push2: (0.0, 0.18)), pushes run across the table. Obstacle (Push2): a 6 x 6 x 8 cm box, 1 kg,
-half-way between the box and the goal, +-1 cm. Horizon 400 (Push2: 600).
+Goal point: (0.0, 0.16) (Push2: (0.0, 0.18)), pushes run across the table. Obstacle (Push2): a 6 x 6 x 5 cm box, 0.5 kg,
+half-way between the box and the goal, +-1 cm. Horizon 400 (Push2: 800).
 Success: the box centre within SUCCESS_RADIUS (3 cm) of the goal point in the table plane;
 in Push2 also the obstacle moved less than KNOCK_LIMIT (3 cm) from where it started.
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, cylinder, fixed_object, mjcf_object, rotz
+from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, cylinder, fixed_object, mjcf_object
 
 BOX_HALF = 0.05                       # 10 x 10 cm footprint: wider than the open gripper (8 cm)
 BOX_HALF_Z = 0.03                     # 6 cm tall: the hand passes over it while the fingertips push
-OBST_HALF = (0.03, 0.03, 0.04)        # 6 x 6 x 8 cm obstacle
+OBST_HALF = (0.03, 0.03, 0.025)       # 6 x 6 x 5 cm obstacle: the open hand passes over it
 SUCCESS_RADIUS = 0.03                 # box centre within 3 cm of the goal point
 KNOCK_LIMIT = 0.03                    # Push2: the obstacle may move less than 3 cm
 BOX_X, BOX_Y = (-0.08, 0.04), (-0.22, -0.14)   # pushed across the table (+y), where the Panda reaches low
@@ -58,15 +58,19 @@ class Push1(TableTask):
         m = self.sim.model
         return set(m.geom_name2id(g) for g in self.robots[0].gripper["right"].contact_geoms)
 
+    def path(self):
+        """Where the box is pushed, in order: the goal (Push2 adds a detour)."""
+        return [self.goal_xy]
+
     def behind_box(self):
-        """The fingertips low, within 6 cm of the box's near face, on the side away from the goal
-        (inside a 45-degree cone around the goal direction)."""
+        """The fingertips low, within 6 cm of the box's near face, on the side away from the
+        first point of the box's path (inside a 45-degree cone around that direction)."""
         p = self.eef_pos
-        to_goal = self.goal_xy - self.box_xy()
+        to = self.path()[0] - self.box_xy()
         off = self.box_xy() - p[:2]
-        if p[2] > TABLE_TOP[2] + 2 * BOX_HALF_Z or np.linalg.norm(off) > BOX_HALF + 0.06:
+        if p[2] > TABLE_TOP[2] + 2 * BOX_HALF_Z or np.linalg.norm(off) > BOX_HALF * np.sqrt(2) + 0.06:
             return False
-        return bool(off @ to_goal > np.cos(np.pi / 4) * np.linalg.norm(off) * np.linalg.norm(to_goal))
+        return bool(off @ to > np.cos(np.pi / 4) * np.linalg.norm(off) * np.linalg.norm(to))
 
     def in_contact(self):
         return self.touching(self.gripper_geoms(), self.geom_ids("box"))
@@ -82,13 +86,13 @@ class Push1(TableTask):
 class Push2(Push1):
     name = "Push2"
     key = "push2"
-    horizon_default = 600
+    horizon_default = 800
     tracked = ("box_main", "obstacle_main")
     goal_xy = np.array([0.0, 0.18])
 
     def _build_objects(self):
         objs = super()._build_objects()
-        objs["obstacle"] = mjcf_object("obstacle", box("block", OBST_HALF, (0, 0, 0), GRAY, density="2600",
+        objs["obstacle"] = mjcf_object("obstacle", box("block", OBST_HALF, (0, 0, 0), GRAY, density="2800",
                                                        friction="0.6 0.005 0.0001"),
                                        bottom=-OBST_HALF[2], top=OBST_HALF[2], radius=OBST_HALF[0])
         return objs
@@ -97,7 +101,20 @@ class Push2(Push1):
         super()._place_objects()
         mid = (self.box_start + self.goal_xy) / 2 + self.rng.uniform(-0.01, 0.01, 2)
         self.obstacle_start = mid
+        self.side_coin = self.rng.choice([-1.0, 1.0])
         self.set_free_pose("obstacle", np.array([*mid, TABLE_TOP[2] + OBST_HALF[2] + 0.001]))
+
+    def path(self):
+        """Around the obstacle on the side the box starts nearer to (seeded coin if neither):
+        a point beside the obstacle's near edge, one beside its far edge, then the goal."""
+        d = self.goal_xy - self.box_start
+        d = d / np.linalg.norm(d)
+        n = np.array([-d[1], d[0]])
+        side = -np.sign(n[0])                                  # the robot's side (-x): reachable low
+        clear = OBST_HALF[0] + BOX_HALF + 0.08                 # lateral: the box passes 8 cm clear
+        ahead = OBST_HALF[0] + BOX_HALF + 0.03                 # along d: before and after the obstacle
+        beside = lambda s: self.obstacle_start + n * side * clear + d * s
+        return [beside(-ahead), beside(ahead + 0.04), self.goal_xy]
 
     def obstacle_moved(self):
         return float(np.linalg.norm(self.body_pos("obstacle_main")[:2] - self.obstacle_start))
@@ -126,10 +143,11 @@ class Push1Expert(Expert):
     def waypoints(self):
         return [lambda: self.env.goal_xy]
 
+    tols = (0.012,)                      # how close the box must come to each waypoint
+
     def script(self):
-        for i, target in enumerate(self.waypoints()):
-            last = i == len(self.waypoints()) - 1
-            yield from self.push_to(target, tol=0.012 if last else 0.025)
+        for target, tol in zip(self.waypoints(), self.tols):
+            yield from self.push_to(target, tol)
 
     def direction(self, target):
         d = target() - self.env.box_xy()
@@ -147,7 +165,8 @@ class Push1Expert(Expert):
     def push_to(self, target, tol):
         env = self.env
         z_push = TABLE_TOP[2] + PUSH_Z
-        stand = lambda: np.array([*(env.box_xy() - self.direction(target) * (BOX_HALF + 0.04)), z_push])
+        # stand-off: clear of the box's corners whatever its yaw (half-diagonal + 3 cm)
+        stand = lambda: np.array([*(env.box_xy() - self.direction(target) * (BOX_HALF * np.sqrt(2) + 0.03)), z_push])
         R = lambda: self.R_across(self.direction(target))
         yield from self.reposition(stand, R)
         self.phase, last_box, still = "push", env.box_xy(), 0
@@ -185,16 +204,10 @@ class Push1Expert(Expert):
 
 
 class Push2Expert(Push1Expert):
-    """Around the obstacle on the side the box starts nearer to: a waypoint beside the
-    obstacle's near edge, one beside its far edge, then the goal."""
+    """Around the obstacle along the env's path: beside its near edge, beside its far edge,
+    then the goal."""
+
+    tols = (0.015, 0.04, 0.012)          # beside the obstacle: on the line; past it: roughly; the goal
 
     def waypoints(self):
-        env = self.env
-        d = env.goal_xy - env.box_start
-        d = d / np.linalg.norm(d)
-        n = np.array([-d[1], d[0]])
-        side = 1.0 if (env.box_start - env.obstacle_start) @ n >= 0 else -1.0
-        side = side if abs((env.box_start - env.obstacle_start) @ n) > 0.01 else self.rng.choice([-1.0, 1.0])
-        clear = OBST_HALF[0] + BOX_HALF + 0.035
-        beside = lambda s: env.obstacle_start + n * side * clear + d * s
-        return [lambda: beside(-0.02), lambda: beside(OBST_HALF[0] + BOX_HALF + 0.03), lambda: env.goal_xy]
+        return [lambda p=p: p for p in self.env.path()]
