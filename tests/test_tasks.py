@@ -209,3 +209,27 @@ def test_replay_reproduces_observation_every_task(D, name):
         got = D.reset_to(other, state)
         for k in D.LOW_DIM_KEYS:
             np.testing.assert_allclose(got[k], want[k], atol=1e-6, rtol=0, err_msg=f"{name} {k}")
+
+
+def test_push_success_radius_and_obstacle_rule():
+    from tasks.push import BOX_HALF_Z, KNOCK_LIMIT, SUCCESS_RADIUS, TABLE_TOP
+    z = TABLE_TOP[2] + BOX_HALF_Z
+    for name in ("push1", "push2"):
+        env = tasks.make(name)
+        env.rng = np.random.default_rng(0)
+        env.reset()
+        g = env.goal_xy
+        for off, want in ((SUCCESS_RADIUS - 0.002, True), (SUCCESS_RADIUS + 0.002, False)):
+            env.set_free_pose("box", np.array([g[0] + off * 0.6, g[1] + off * 0.8, z]))
+            env.sim.forward()
+            assert env._check_success() is want, (name, off)
+    # Push2: the box at the goal but the obstacle knocked by more than the limit fails
+    env.set_free_pose("box", np.array([*g, z]))
+    o = env.obstacle_start
+    for moved, want in ((KNOCK_LIMIT - 0.005, True), (KNOCK_LIMIT + 0.005, False)):
+        env.set_free_pose("obstacle", np.array([o[0] + moved, o[1], TABLE_TOP[2] + 0.026]))
+        env.sim.forward()
+        assert abs(env.obstacle_moved() - moved) < 1e-9 and env._check_success() is want
+    # the detour passes the obstacle on the robot's side, clear of it
+    path = env.path()
+    assert len(path) == 3 and all(p[0] < o[0] - 0.1 for p in path[:2])
