@@ -22,7 +22,7 @@ Sections
   7. Agent: a checkpoint as a policy for rollouts (used by 06_eval.py)
 
 Run
-  python 05_train.py --task coffee --obs state --policy pds-l1   # course scale, ~10 min on 2 cores
+  python 05_train.py --task coffee --obs state --policy pds-l1   # course scale, ~7.5 min on 2 cores
   -> runs/coffee/state/pds-l1/{checkpoint.pt, losses.csv, losses.png}
 
 Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eval.py.

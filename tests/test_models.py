@@ -221,3 +221,17 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
         a = pol.act(obs[t], cond[t])
     (logits, mu, _), _ = pol.distribution(obs[None, 10:], cond[None, 10:])
     assert min(np.abs(a - m.numpy()).max() for m in mu[0, -1].detach()) < 1e-3   # one of the last step's modes
+
+
+def test_planner_and_policy_chapters_run_standalone(coffee_file):
+    S = importlib.import_module("02_subgoals")
+    path, _ = coffee_file
+    S.label(path, S.Args(dataset=path))
+    r = subprocess.run([sys.executable, "03_cvae.py", path, "--steps", "5", "--batch", "32"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "subgoal MSE" in r.stdout, r.stderr[-1500:]
+    r = subprocess.run([sys.executable, "04_policy.py", path, "--steps", "3", "--hidden", "32"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "action NLL" in r.stdout, r.stderr[-1500:]
+    r = subprocess.run([sys.executable, "03_cvae.py"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and "labelled dataset" in r.stderr
