@@ -341,7 +341,8 @@ def fluctuation_summary(cells):
     if not single or not dual:
         return "Fluctuation: needs both single-subgoal and dual (pds-*) results."
     s, d = rate(single), rate(dual)
-    more = f"{(s / d - 1) * 100:.0f}% more than" if d > 0 else "vs"
+    pct = (s / d - 1) * 100 if d > 0 else float("nan")
+    more = f"{pct:.0f}% more than" if pct >= 0 else f"{-pct:.0f}% less than" if d > 0 else "vs"
     return (f"Fluctuation (steps per 100 whose subgoal progress drops > eta): single {s:.2f}, dual {d:.2f}; "
             f"single-subgoal policies fluctuate {more} dual (paper: 49% more).")
 
