@@ -73,6 +73,8 @@ class Args:
     """rollout horizon (0: the task's, MimicGen's eval horizon)"""
     eta: float = 0.1
     """fluctuation threshold on the drop in subgoal progress (reconstructed measure)"""
+    sample: bool = False
+    """sample l_t from the prior (mode by weight, then Gaussian) instead of its top mode's mean"""
     video: int = 0
     """also write this many rollout videos (MP4) to results/videos"""
     tasks: str = "coffee"
@@ -202,12 +204,12 @@ def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
 _W = {}
 
 
-def _init_worker(ckpt, task, eta, horizon):
+def _init_worker(ckpt, task, eta, horizon, sample=False):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     import tasks
     Env, Expert = tasks.get(task)
-    agent = T.Agent(ckpt)
+    agent = T.Agent(ckpt, sample=sample)
     image = agent.spec["image"]
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), expert=Expert, agent=agent, eta=eta,
               pm=ProgressMap(agent.args["dataset"], agent.stats, image) if agent.models["planner"] else None)
@@ -220,11 +222,11 @@ def _run(job):
     return r
 
 
-def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0):
+def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, sample=False):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
     are the same single-thread ones whatever the count); results in job order."""
     ctx = mp.get_context("spawn")
-    with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon)) as pool:
+    with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon, sample)) as pool:
         return list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout"))
 
 
@@ -254,7 +256,8 @@ def evaluate(args):
         T.train(targs)
     records = []
     for seed in range(args.seeds):
-        path = cell_path(args.results, args.task, args.obs, args.policy, seed, args.scale)
+        scale = args.scale + ("-sample" if args.sample else "")   # sampled latents: a row of their own
+        path = cell_path(args.results, args.task, args.obs, args.policy, seed, scale)
         if os.path.exists(path):
             with open(path) as f:
                 rec = json.load(f)
@@ -263,8 +266,8 @@ def evaluate(args):
                 continue
         t0 = time.time()
         outs = run_rollouts(ckpt, args.task, [(seed, i) for i in range(args.rollouts)], args.workers, args.eta,
-                            f"{args.policy} {args.task} seed {seed}", args.horizon)
-        rec = {"task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": args.scale,
+                            f"{args.policy} {args.task} seed {seed}", args.horizon, args.sample)
+        rec = {"task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
                "commit": commit(), "args": dataclasses.asdict(args), "checkpoint": ckpt,
                "success_rate": float(np.mean([o["success"] for o in outs])), "eta": args.eta,
                "wall_s": round(time.time() - t0, 1), "rollouts": outs}
@@ -421,7 +424,7 @@ def write_videos(args, ckpt):
     import imageio
     import tasks
     Env, Expert = tasks.get(args.task)
-    agent = T.Agent(ckpt)
+    agent = T.Agent(ckpt, sample=args.sample)
     env = Env(use_camera_obs=True, horizon=args.horizon or None)
     if not agent.spec["image"] and agent.models["planner"] is not None:
         agent.render_subgoal = SubgoalRenderer(agent, Env)

@@ -73,6 +73,8 @@ def test_planner_dual_latent_and_prior_mode():
     logits, mu, _ = net.prior(net.condition(s, g))
     torch.testing.assert_close(l_plan, mu[torch.arange(5), logits.argmax(-1)])   # top mode's mean
     torch.testing.assert_close(dec, net.decode(l_plan, net.condition(s, g)))
+    l_s, _ = net.plan(s, g, sample=True)                                     # the sampling option
+    assert l_s.shape == l_plan.shape and not torch.allclose(l_s, l_plan)
 
 
 def test_image_modality_joint_loss_has_every_term():
