@@ -148,17 +148,13 @@ def load_arrays(args, split="train", stats=None):
     labels = S.load_labels(args.dataset, "time-1" if args.policy == "goal" else args.policy)
     stats = stats or D.normalization_stats(demos, D.LOW_DIM_KEYS)
     x, sub_rows, goal_row = C.subgoal_arrays(demos, labels, stats, D.LOW_DIM_KEYS)
-    seq = D.SequenceDataset(demos, D.IMAGE_KEYS if image else [], 10)
+    seq = D.SequenceDataset(demos, P.PROPRIO_KEYS + (D.IMAGE_KEYS if image else []), 10)
     arrays = {"x": x, "sub_rows": sub_rows, "goal_row": goal_row, "actions": seq.arrays["actions"],
-              "proprio": D.obs_vector(seq_obs(demos, P.PROPRIO_KEYS), stats, P.PROPRIO_KEYS),
+              "proprio": D.obs_vector(seq.arrays, stats, P.PROPRIO_KEYS),
               "first_row": seq.demo_start[seq.index_demo]}
     if image:
         arrays.update({k: seq.arrays[k] for k in D.IMAGE_KEYS})
     return {"arrays": arrays, "seq": seq}, stats
-
-
-def seq_obs(demos, keys):
-    return {k: np.concatenate([d["obs"][k] for d in demos.values()]) for k in keys}
 
 
 def make_batch(data, starts, image, device):
@@ -309,11 +305,12 @@ def train(args):
     os.makedirs(args.run, exist_ok=True)
     ckpt_path = os.path.join(args.run, "checkpoint.pt")
     csv_path = os.path.join(args.run, "losses.csv")
-    if os.path.exists(ckpt_path) and not args.resume:
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        if ck["step"] >= args.steps:
+    if os.path.exists(ckpt_path):
+        ck = load_checkpoint(ckpt_path)
+        if ck["step"] >= args.steps:      # finished: nothing to do, with or without --resume
             print(f"{ckpt_path} is complete ({ck['step']} steps)")
             return ckpt_path
+    if os.path.exists(ckpt_path) and not args.resume:
         raise TrainingError(f"{ckpt_path} exists (step {ck['step']} of {args.steps}); pass --resume to continue "
                             f"it or choose another --run folder.")
     prepare(args)

@@ -252,8 +252,7 @@ def evaluate(args):
     args = resolve(args)
     targs = train_args(args)
     ckpt = os.path.join(targs.run, "checkpoint.pt")
-    if not os.path.exists(ckpt) or T.load_checkpoint(ckpt)["step"] < targs.steps:
-        T.train(targs)
+    T.train(targs)                         # a no-op when the checkpoint is complete
     records = []
     for seed in range(args.seeds):
         scale = args.scale + ("-sample" if args.sample else "")   # sampled latents: a row of their own
@@ -405,9 +404,7 @@ class SubgoalRenderer:
     """For state policies: show a predicted state subgoal as its nearest demo frame, rendered."""
 
     def __init__(self, agent, env_cls):
-        with D.open_dataset(agent.args["dataset"]) as f:
-            names = D.masks(f)["train"]
-            demos = {n: D.load_demo(f, n, D.LOW_DIM_KEYS) for n in names}
+        demos = D.load_demos(agent.args["dataset"], D.LOW_DIM_KEYS, "train")
         self.x = torch.as_tensor(np.concatenate([D.obs_vector(d["obs"], agent.stats, D.LOW_DIM_KEYS) for d in demos.values()]))
         self.states = np.concatenate([d["states"] for d in demos.values()])
         self.models = sum([[d["model_file"]] * len(d["actions"]) for d in demos.values()], [])
