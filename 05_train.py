@@ -284,7 +284,7 @@ def plot_losses(csv_path, png_path):
         rows = list(csv.DictReader(f))
     if not rows:
         return
-    cols = [c for c in rows[0] if c not in ("step", "beta", "time_s")]
+    cols = [c for c in rows[0] if c not in ("step", "beta", "time_s") and any(r[c] for r in rows)]   # no valid split: no valid_nll
     fig, axes = plt.subplots(1, len(cols), figsize=(3.2 * len(cols), 2.8))
     step = [int(r["step"]) for r in rows]
     for ax, c in zip(np.atleast_1d(axes), cols):

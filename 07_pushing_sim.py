@@ -1,0 +1,303 @@
+"""07 - The paper's real-world pushing study, in simulation (paper Sec. V-F, Fig. 5, Table II).
+
+"Each policy was trained on 20 demonstrations. Each of the ten policies were then tested
+for the two tasks for 20 trials": Task 1 pushes a box to a blue goal point, Task 2 pushes
+it around an obstacle box on the way (tasks/push.py: `push1`, `push2`; the robot starts
+away from the box, makes contact and pushes, with non-prehensile contact throughout).
+Here the robot, camera and boxes are robosuite's, the demonstrations are the scripted
+expert's (01_data.py), and every policy is trained (05_train.py) and tested (06_eval.py's
+seeded rollouts: trial i starts from rng([seed, i, 2026]), the expert's final frame is the
+goal) exactly as in the simulated study; only the data budget is the paper's real one.
+
+    Table II (paper, real robot, successes of 20):
+    policy   goal time-I time-II visual-I visual-II language-I PDS-t2 PDS-v1 PDS-v2 PDS-l1
+    Task 1    1     3      3       3        5          8         6      7      8     13
+    Task 2    0     0      1       2        3          4         4      4      6      8
+
+Sections
+  1. The study's budget (20 demos, 20 trials) and the paper's Table II
+  2. Data, training and trials, each cached (a rerun does only what is missing)
+  3. Table II (Markdown + bar plot)
+  4. Fig. 5(d, e): decoded subgoal images of an image-based planner beside the real frames
+
+Run
+  python 07_pushing_sim.py                 # the whole state-based study: 90 min on 2 cores
+  -> Table II (k/20 per policy and task, the paper's beside), results/pushing/table2_state.{md,png}
+  python 07_pushing_sim.py --obs image     # the same with camera observations (hours on a CPU)
+  python 07_pushing_sim.py figure          # results/pushing/fig5_push1_visual-1.png (trains the image run, ~15 min)
+
+Imports 01_data.py, 05_train.py, 06_eval.py; the last chapter.
+"""
+import dataclasses
+import importlib
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+D = importlib.import_module("01_data")
+S = importlib.import_module("02_subgoals")
+T = importlib.import_module("05_train")
+E = importlib.import_module("06_eval")
+
+
+@dataclass
+class Args:
+    command: str = "study"
+    """study | table | figure"""
+    obs: str = "state"
+    """state | image"""
+    tasks: str = "push1,push2"
+    """comma-separated pushing tasks (Task 1, Task 2)"""
+    policies: str = "all"
+    """comma-separated policies, or all (the ten of Table II)"""
+    demos: int = 20
+    """demonstrations per task (Sec. V-F: 20)"""
+    trials: int = 20
+    """test trials per policy and task (Sec. V-F: 20)"""
+    steps: int = 0
+    """gradient steps per policy (0: the study's default for --obs, see STEPS)"""
+    seed: int = 0
+    """seed of the demos, the training runs and the trials"""
+    workers: int = 0
+    """rollout and collection worker processes (0: all cores); results do not depend on it"""
+    figure_policy: str = "visual-1"
+    """figure: the image-based policy whose planner is shown (Fig. 5(d, e) shows visual-I)"""
+    figure_task: str = "push1"
+    """figure: the task (Fig. 5 shows Task 1)"""
+    data: str = "data/pushing"
+    """folder of the study's datasets (<task>.hdf5, <task>_image.hdf5)"""
+    runs: str = "runs/pushing"
+    """folder of the study's training runs (<task>/<obs>/<policy>/)"""
+    results: str = "results/pushing"
+    """folder of the trial records, Table II and the figure"""
+    device: str = "cpu"
+    """cpu | cuda (training; rollouts run on the CPU workers)"""
+
+
+# ============================================================================ 1. Budget and the paper's table
+# DEVIATION: the paper does not give its real-robot training budget. With 20 demos (~5k
+# steps of data) the course network is trained for fewer steps than 05's course default
+# (5000), so that the twenty runs fit a laptop: ~1.5 min each on 2 cores (state).
+STEPS = {"state": 2000, "image": 500}
+PAPER = {  # Table II, successes of 20: (Task 1, Task 2)
+    "goal": (1, 0), "time-1": (3, 0), "time-2": (3, 1), "visual-1": (3, 2), "visual-2": (5, 3),
+    "language-1": (8, 4), "pds-t2": (6, 4), "pds-v1": (7, 4), "pds-v2": (8, 6), "pds-l1": (13, 8)}
+NAMES = {"goal": "Goal-Cond.", "time-1": "Time-I", "time-2": "Time-II", "visual-1": "Visual-I",
+         "visual-2": "Visual-II", "language-1": "Language-I", "pds-t2": "PDS-t2", "pds-v1": "PDS-v1",
+         "pds-v2": "PDS-v2", "pds-l1": "PDS-l1"}
+
+
+def resolve(args):
+    import tasks
+    if args.obs not in ("state", "image"):
+        raise KeyError(f"unknown observation modality {args.obs!r}; choose state or image")
+    task_list = [tasks.resolve(t) for t in args.tasks.split(",")]
+    for t in task_list + [tasks.resolve(args.figure_task)]:
+        if not t.startswith("push"):
+            raise KeyError(f"{t} is not a pushing task; the study runs push1 and push2 (06_eval.py runs the others).")
+    policies = T.POLICIES if args.policies == "all" else [S.canonical(p) for p in args.policies.split(",")]
+    if args.demos < 2 or args.trials < 1:
+        raise KeyError(f"--demos must be >= 2 and --trials >= 1 (got {args.demos}, {args.trials}).")
+    return dataclasses.replace(args, tasks=",".join(task_list), policies=",".join(policies),
+                               figure_task=tasks.resolve(args.figure_task),
+                               figure_policy=S.canonical(args.figure_policy),
+                               workers=args.workers or os.cpu_count() or 1)
+
+
+def steps(args, obs):
+    """--steps, or the study's default for the modality (the figure's run is always image)."""
+    return args.steps or STEPS[obs]
+
+
+# ============================================================================ 2. Data, training, trials
+def dataset(args, task, obs):
+    """The study's 20 demos of a task, collected once. Every demo trains (the paper's 20):
+    no validation split."""
+    path = os.path.join(args.data, f"{task}{'_image' if obs == 'image' else ''}.hdf5")
+    if not os.path.exists(path):
+        D.collect(D.Args(task=task, n=args.demos, images=obs == "image", workers=args.workers,
+                         seed=args.seed, valid_frac=0.0, out=path))
+    with D.open_dataset(path) as f:
+        n = len(D.masks(f)["train"])
+    if n != args.demos:
+        raise D.DataError(f"{path} holds {n} training demos, not --demos {args.demos}; "
+                          f"move it away (or pass --demos {n}) and rerun.")
+    return path
+
+
+def train_one(args, task, obs, policy):
+    """Train (or finish, or reuse) one policy's run; returns its checkpoint path."""
+    targs = T.Args(task=task, obs=obs, policy=policy, scale="course", steps=steps(args, obs), demos=args.demos,
+                   dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs, policy),
+                   resume=True, workers=args.workers, seed=args.seed, device=args.device)
+    return T.train(targs)
+
+
+def trials(args, task, obs, policy):
+    """The policy's 20 seeded trials on a task: trained first if needed, cached as one
+    06_eval-style record (results/pushing/cells/...) tagged with the training steps."""
+    path = E.cell_path(args.results, task, obs, policy, args.seed, "pushing")
+    if os.path.exists(path):
+        with open(path) as f:
+            rec = json.load(f)
+        if rec["train_steps"] == steps(args, obs) and len(rec["rollouts"]) == args.trials:
+            return rec
+    ckpt = train_one(args, task, obs, policy)
+    t0 = time.time()
+    if T.load_checkpoint(ckpt)["step"] != steps(args, obs):   # a longer run is kept; a shorter one resumed
+        raise T.TrainingError(f"{os.path.dirname(ckpt)} holds a {T.load_checkpoint(ckpt)['step']}-step run, not "
+                              f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
+    outs = E.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
+                          f"trials {policy} {task}")
+    rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing",
+           "train_steps": steps(args, obs), "demos": args.demos, "commit": E.commit(), "args": dataclasses.asdict(args),
+           "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
+           "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
+           "rollouts": outs}
+    E.write_json(path, rec)
+    print(f"{policy:>10}  {task}  {obs}  {rec['successes']}/{args.trials}")
+    return rec
+
+
+def study(args):
+    t0 = time.time()
+    records = [trials(args, task, args.obs, policy) for task in args.tasks.split(",")
+               for policy in args.policies.split(",")]
+    text = table(args, records)
+    print(f"study done in {(time.time() - t0) / 60:.1f} min")
+    return text
+
+
+# ============================================================================ 3. Table II
+def table(args, records=None):
+    """Table II's layout: one row per policy, `k/20` per task, the paper's real-robot numbers beside."""
+    if records is None:
+        records = [r for r in E.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"]
+        if not records:
+            raise D.DataError(f"no pushing results in {args.results}/cells for --obs {args.obs}; "
+                              f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
+    task_list = sorted({r["task"] for r in records})
+    got = {(r["policy"], r["task"]): r for r in records}
+    names = {"push1": "Task 1", "push2": "Task 2"}
+    head = " | ".join(f"{names.get(t, t)} (ours)" for t in task_list)
+    lines = [f"Table II in simulation ({args.obs} observations, {records[0]['demos']} demos, "
+             f"{records[0]['train_steps']} training steps per policy)", "",
+             f"| Policy | {head} | " + " | ".join(f"{names.get(t, t)} (paper, real)" for t in task_list) + " |",
+             "|---|" + "---|" * (2 * len(task_list))]
+    for p in T.POLICIES:
+        if not any((p, t) in got for t in task_list):
+            continue
+        ours = [f"{got[p, t]['successes']}/{len(got[p, t]['rollouts'])}" if (p, t) in got else "-" for t in task_list]
+        paper = [f"{PAPER[p][int(t[-1]) - 1]}/20" for t in task_list]
+        lines.append(f"| {NAMES[p]} | " + " | ".join(ours + paper) + " |")
+    # the trials' goals come from the scripted expert: how often it reached the goal itself
+    expert = [next((f"{sum(o['expert_success'] for o in r['rollouts'])}/{len(r['rollouts'])}"
+                    for (_, t2), r in got.items() if t2 == t), "-") for t in task_list]
+    lines.append("| *scripted expert (gives the goals)* | " + " | ".join(expert + ["-"] * len(task_list)) + " |")
+    text = "\n".join(lines) + "\n"
+    os.makedirs(args.results, exist_ok=True)
+    with open(os.path.join(args.results, f"table2_{args.obs}.md"), "w") as f:
+        f.write(text)
+    bars(got, task_list, os.path.join(args.results, f"table2_{args.obs}.png"), args.obs)
+    print(text)
+    return text
+
+
+def bars(got, task_list, path, obs):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pols = [p for p in T.POLICIES if any((p, t) in got for t in task_list)]
+    fig, axes = plt.subplots(1, len(task_list), figsize=(5.5 * len(task_list), 3.4), squeeze=False)
+    x = np.arange(len(pols))
+    for ax, t in zip(axes[0], task_list):
+        ours = [got[p, t]["success_rate"] * 20 if (p, t) in got else np.nan for p in pols]
+        ax.bar(x - 0.2, ours, 0.4, label=f"ours (sim, {obs})")
+        ax.bar(x + 0.2, [PAPER[p][int(t[-1]) - 1] for p in pols], 0.4, label="paper (real robot)")
+        ax.set_xticks(x, [NAMES[p] for p in pols], rotation=45, ha="right")
+        ax.set_ylim(0, 20)
+        ax.set_ylabel("successes of 20")
+        ax.set_title({"push1": "Task 1: push to the goal", "push2": "Task 2: around the obstacle"}.get(t, t))
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ============================================================================ 4. Fig. 5(d, e)
+def figure(args, columns=4):
+    """From trial 0's initial state, follow the expert's run; at `columns` states along it
+    show the real frame (top), the planner's decoded subgoal image(s) there (middle), and the
+    expert's real frame nearest to the (first) decoded subgoal, with its time (bottom)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import tasks
+    task, policy = args.figure_task, args.figure_policy
+    if policy == "goal":
+        raise KeyError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")
+    ckpt = train_one(args, task, "image", policy)
+    Env, Expert = tasks.get(task)
+    env = Env(use_camera_obs=True)
+    obs = E.initial_state(env, args.seed, 0)
+    expert = Expert(env, np.random.default_rng([args.seed, 0, E.SEED_TAG, 1]))
+    run = [obs]
+    for _ in range(env.horizon):
+        a = expert.act()
+        if a is None:
+            break
+        obs, _, done, _ = env.step(a)
+        run.append(obs)
+        if done:
+            break
+    agent = T.Agent(ckpt)
+    agent.reset(run[-1])
+    real = np.stack([o["agentview_image"] for o in run]).astype(np.float32) / 255   # (N, 84, 84, 3)
+    at = np.linspace(0, len(run) - 1, columns + 1)[:-1].astype(int)
+    n_sub = agent.spec["n_sub"]
+    fig, axes = plt.subplots(2 + n_sub, columns, figsize=(2.2 * columns, 2.3 * (2 + n_sub)), squeeze=False)
+    parts = ["time-1", S.DUAL[policy]] if policy in S.DUAL else [policy]
+    show = lambda ax, im, title: (ax.imshow(np.clip(im[::-1], 0, 1)), ax.set_title(title, fontsize=8), ax.axis("off"))
+    for c, t in enumerate(at):
+        agent.act(run[t])                                         # plans l_t, decodes g(s_t)
+        sub = agent.subgoal[0].cpu().numpy()                      # (n_sub, 84, 84, 3) in [0, 1]
+        show(axes[0, c], real[t], f"real frame, t={t}")
+        for k in range(n_sub):
+            show(axes[1 + k, c], sub[k], f"predicted {parts[k]} subgoal")
+        near = int(((real - sub[0]) ** 2).mean((1, 2, 3)).argmin())
+        show(axes[1 + n_sub, c], real[near], f"nearest real frame, t={near}")
+    fig.suptitle(f"{task}, {policy} (image): decoded subgoals from trial 0's run (Fig. 5(d, e))", fontsize=10)
+    fig.tight_layout()
+    os.makedirs(args.results, exist_ok=True)
+    path = os.path.join(args.results, f"fig5_{task}_{policy}.png")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    print(f"wrote {path}")
+    return path
+
+
+def parse(argv=None):
+    p = D.build_parser(Args, __doc__.split("\n")[0], None, None)
+    p.add_argument("command", nargs="?", default="study", choices=["study", "table", "figure"])
+    return Args(**vars(p.parse_args(argv)))
+
+
+def main(args):
+    args = resolve(args)
+    if args.command == "table":
+        return table(args)
+    if args.command == "figure":
+        return figure(args)
+    return study(args)
+
+
+if __name__ == "__main__":
+    try:
+        main(parse())
+    except (D.DataError, KeyError, T.TrainingError) as e:
+        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
+        sys.exit(2)
