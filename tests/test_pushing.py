@@ -8,6 +8,7 @@ import pytest
 P7 = importlib.import_module("07_pushing_sim")
 E = importlib.import_module("06_eval")
 T = importlib.import_module("05_train")
+S = importlib.import_module("02_subgoals")
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +66,8 @@ def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
 
 def test_figure_shows_decoded_subgoals_beside_real_frames(tiny):
     args, _ = tiny
+    data = P7.dataset(P7.resolve(args), "push1", "image")                     # 2 demos with frames
+    S.label(data, S.Args(dataset=data, vip_steps=20))                          # a short VIP embedder: fast
     path = P7.main(dataclasses.replace(args, command="figure", figure_policy="pds-l1", steps=2))
     import matplotlib.image
     im = matplotlib.image.imread(path)
