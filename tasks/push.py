@@ -7,7 +7,7 @@ fingers and pushes the box onto a blue goal point on the table. Push2 puts a sec
 The paper gives no dimensions; these are stated here. Box: 10 x 10 x 6 cm, 240 g (wider than the open gripper, so both fingertips push one face), start
 x in [-0.08, 0.04], y in [-0.22, -0.14] (the paper stresses the randomness of the start).
 Goal point: (0.0, 0.16) (Push2: (0.0, 0.18)), pushes run across the table. Obstacle (Push2): a 6 x 6 x 5 cm box, 0.5 kg,
-half-way between the box and the goal, +-1 cm. Horizon 400 (Push2: 800).
+half-way between the box and the goal, +-1 cm. Horizon 400 (Push2: 1000: the detour takes the expert ~700 steps).
 Success: the box centre within SUCCESS_RADIUS (3 cm) of the goal point in the table plane;
 in Push2 also the obstacle moved less than KNOCK_LIMIT (3 cm) from where it started.
 """
@@ -86,7 +86,7 @@ class Push1(TableTask):
 class Push2(Push1):
     name = "Push2"
     key = "push2"
-    horizon_default = 800
+    horizon_default = 1000
     tracked = ("box_main", "obstacle_main")
     goal_xy = np.array([0.0, 0.18])
 
@@ -105,16 +105,17 @@ class Push2(Push1):
         self.set_free_pose("obstacle", np.array([*mid, TABLE_TOP[2] + OBST_HALF[2] + 0.001]))
 
     def path(self):
-        """Around the obstacle on the side the box starts nearer to (seeded coin if neither):
-        a point beside the obstacle's near edge, one beside its far edge, then the goal."""
+        """Around the obstacle on the robot's side: points beside the obstacle's near edge, its
+        middle and its far edge, then the goal. The middle point keeps the box on its line
+        (pushed only towards a far point it drifts towards the obstacle and knocks it)."""
         d = self.goal_xy - self.box_start
         d = d / np.linalg.norm(d)
         n = np.array([-d[1], d[0]])
         side = -np.sign(n[0])                                  # the robot's side (-x): reachable low
-        clear = OBST_HALF[0] + BOX_HALF + 0.08                 # lateral: the box passes 8 cm clear
+        clear = OBST_HALF[0] + BOX_HALF + 0.10                 # lateral: the box passes 10 cm clear
         ahead = OBST_HALF[0] + BOX_HALF + 0.03                 # along d: before and after the obstacle
         beside = lambda s: self.obstacle_start + n * side * clear + d * s
-        return [beside(-ahead), beside(ahead + 0.04), self.goal_xy]
+        return [beside(-ahead), beside(0.0), beside(ahead + 0.04), self.goal_xy]
 
     def obstacle_moved(self):
         return float(np.linalg.norm(self.body_pos("obstacle_main")[:2] - self.obstacle_start))
@@ -204,10 +205,10 @@ class Push1Expert(Expert):
 
 
 class Push2Expert(Push1Expert):
-    """Around the obstacle along the env's path: beside its near edge, beside its far edge,
-    then the goal."""
+    """Around the obstacle along the env's path: beside its near edge, its middle, its far
+    edge, then the goal."""
 
-    tols = (0.015, 0.04, 0.012)          # beside the obstacle: on the line; past it: roughly; the goal
+    tols = (0.015, 0.02, 0.04, 0.012)    # beside the obstacle: on the line; past it: roughly; the goal
 
     def waypoints(self):
         return [lambda p=p: p for p in self.env.path()]

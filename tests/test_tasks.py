@@ -232,4 +232,4 @@ def test_push_success_radius_and_obstacle_rule():
         assert abs(env.obstacle_moved() - moved) < 1e-9 and env._check_success() is want
     # the detour passes the obstacle on the robot's side, clear of it
     path = env.path()
-    assert len(path) == 3 and all(p[0] < o[0] - 0.1 for p in path[:2])
+    assert len(path) == 4 and all(p[0] < o[0] - 0.1 for p in path[:3])
