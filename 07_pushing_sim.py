@@ -165,9 +165,10 @@ def trials(args, task, obs, policy):
 
 def study(args):
     t0 = time.time()
-    records = [trials(args, task, args.obs, policy) for task in args.tasks.split(",")
-               for policy in args.policies.split(",")]
-    text = table(args, records)
+    for task in args.tasks.split(","):
+        for policy in args.policies.split(","):
+            trials(args, task, args.obs, policy)
+    text = table(args)          # every cached cell of this budget: a rerun of one task keeps the other
     print(f"study done in {(time.time() - t0) / 60:.1f} min")
     return text
 
@@ -176,9 +177,11 @@ def study(args):
 def table(args, records=None):
     """Table II's layout: one row per policy, `k/20` per task, the paper's real-robot numbers beside."""
     if records is None:
-        records = [r for r in E.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"]
+        records = [r for r in E.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"
+                   and r["train_steps"] == steps(args, args.obs)]
         if not records:
-            raise D.DataError(f"no pushing results in {args.results}/cells for --obs {args.obs}; "
+            raise D.DataError(f"no pushing results in {args.results}/cells for --obs {args.obs} at "
+                              f"{steps(args, args.obs)} training steps; "
                               f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
     task_list = sorted({r["task"] for r in records})
     got = {(r["policy"], r["task"]): r for r in records}
