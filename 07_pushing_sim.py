@@ -26,7 +26,7 @@ Run
   python 07_pushing_sim.py --obs image     # the same with camera observations (hours on a CPU)
   python 07_pushing_sim.py figure          # results/pushing/fig5_push1_visual-1.png (trains the image run, ~15 min)
 
-Imports 01_data.py, 05_train.py, 06_eval.py; the last chapter.
+Imports 01_data.py, 02_subgoals.py, 05_train.py, 06_eval.py; the last chapter.
 """
 import dataclasses
 import importlib
