@@ -147,10 +147,11 @@ def trials(args, task, obs, policy):
         if rec["train_steps"] == steps(args, obs) and len(rec["rollouts"]) == args.trials:
             return rec
     ckpt = train_one(args, task, obs, policy)
-    t0 = time.time()
-    if T.load_checkpoint(ckpt)["step"] != steps(args, obs):   # a longer run is kept; a shorter one resumed
-        raise T.TrainingError(f"{os.path.dirname(ckpt)} holds a {T.load_checkpoint(ckpt)['step']}-step run, not "
+    trained = T.load_checkpoint(ckpt)["step"]
+    if trained != steps(args, obs):   # a longer run is kept; a shorter one resumed
+        raise T.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
                               f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
+    t0 = time.time()
     outs = E.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
                           f"trials {policy} {task}")
     rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing",
@@ -174,15 +175,15 @@ def study(args):
 
 
 # ============================================================================ 3. Table II
-def table(args, records=None):
-    """Table II's layout: one row per policy, `k/20` per task, the paper's real-robot numbers beside."""
-    if records is None:
-        records = [r for r in E.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"
-                   and r["train_steps"] == steps(args, args.obs)]
-        if not records:
-            raise D.DataError(f"no pushing results in {args.results}/cells for --obs {args.obs} at "
-                              f"{steps(args, args.obs)} training steps; "
-                              f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
+def table(args):
+    """Table II's layout from the cached records of this budget: one row per policy, `k/20`
+    per task, the paper's real-robot numbers beside."""
+    records = [r for r in E.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"
+               and r["train_steps"] == steps(args, args.obs)]
+    if not records:
+        raise D.DataError(f"no pushing results in {args.results}/cells for --obs {args.obs} at "
+                          f"{steps(args, args.obs)} training steps; "
+                          f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
     task_list = sorted({r["task"] for r in records})
     got = {(r["policy"], r["task"]): r for r in records}
     names = {"push1": "Task 1", "push2": "Task 2"}
