@@ -12,7 +12,7 @@ Sections
   2. UVD           distance-to-goal curve, RBF kernel smoothing, turning points
   3. Embedders     a small conv encoder trained with the VIP objective; normalised state
   4. Labelling     all definitions -> a sidecar HDF5 next to the dataset (`label`)
-  5. Variance      Eq. 3 (reconstructed) per definition, table + bar plot (`variance`)
+  5. Variance      Eq. 3 (reconstructed) per definition and camera, table + bar plot (`variance`)
   6. Timeline      one demo's subgoal boundaries per definition, with frames (`plot`)
 
 Run (times for 50 Coffee demos with images on a 2-core laptop CPU)
@@ -386,32 +386,56 @@ def subgoal_variance(groups, values, idx):
     return float(np.mean(per_group)) if per_group else float("nan")
 
 
+CAMERAS = {"agentview": "agentview_image", "eye-in-hand": "robot0_eye_in_hand_image"}
+PAPER_VARIANCE = {"time-1": 1540, "time-2": 447, "visual-1": 413, "visual-2": 363, "language-1": 280}  # Sec. V-B, MimicGen
+
+
+def variance_values(demos):
+    """The subgoal as Eq. 3 measures it, one column per view: each camera's frames, and
+    "both" (the two frames side by side), which is the paper's image observation (Sec. III:
+    agent-view and robot-hand-view images). A file without frames gets normalised state."""
+    cols = {c: {n: d["obs"][k] for n, d in demos.items()} for c, k in CAMERAS.items()
+            if k in next(iter(demos.values()))["obs"]}
+    if len(cols) == 2:
+        cols["both"] = {n: np.concatenate([cols["agentview"][n], cols["eye-in-hand"][n]], axis=2) for n in demos}
+    return cols or {"state": state_features(demos)}
+
+
 def variance(dataset, args):
     labels = {c: load_labels(dataset, c) for c in SINGLE}
     with D.open_dataset(dataset) as f:
-        has_images = "agentview_image" in f["data"][D.check_layout(f)[0]]["obs"]
-    keys = ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else [])
+        present = set(f["data"][D.check_layout(f)[0]]["obs"])
+    keys = ["robot0_eef_pos", "object"] + [k for k in CAMERAS.values() if k in present]
     demos = D.load_demos(dataset, keys, "all")
     with h5py.File(sidecar_path(dataset), "r") as f:
         emb = {n: f[f"embedding/{n}"][()] for n in demos}   # the embedder `label` used
         kind = f.attrs["embedder"]
-    values = {n: d["obs"]["agentview_image"] for n, d in demos.items()} if has_images else state_features(demos)
-    unit = "pixels (0-255)" if has_images else "normalised state"
+    cols = variance_values(demos)
+    unit = "normalised state" if "state" in cols else "pixels (0-255)"
     groups, eps = similar_state_groups(emb, args.eps)
     if not groups:
         raise D.DataError(f"no group of similar states within eps={eps:.3g}; raise --eps.")
-    table = {c: subgoal_variance(groups, values, labels[c]) for c in SINGLE}
+    table = {col: {c: subgoal_variance(groups, values, labels[c]) for c in SINGLE} for col, values in cols.items()}
+    head = list(table)[-1]                         # "both" when there are two cameras
     print(f"subgoal variance (Eq. 3, reconstructed), {unit}, {len(groups)} groups of states within "
-          f"{eps:.3g} in {kind} embedding space")
-    for c in sorted(table, key=table.get, reverse=True):
-        print(f"  {c:12s} {table[c]:10.1f}")
+          f"{eps:.3g} in {kind} embedding space; rows by the {head} column")
+    print(f"  {'definition':12s}" + "".join(f"{col:>13s}" for col in table) + "  paper (MimicGen)")
+    for c in sorted(SINGLE, key=table[head].get, reverse=True):
+        print(f"  {c:12s}" + "".join(f"{table[col][c]:13.1f}" for col in table) + f"{PAPER_VARIANCE.get(c, '-'):>18}")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.bar(list(table), list(table.values()), color="tab:blue")
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    width = 0.8 / len(table)
+    for j, col in enumerate(table):
+        ax.bar(np.arange(len(SINGLE)) + (j - (len(table) - 1) / 2) * width, [table[col][c] for c in SINGLE],
+               width, label=col)
+    if unit.startswith("pixels"):
+        ax.plot([SINGLE.index(c) for c in PAPER_VARIANCE], list(PAPER_VARIANCE.values()), "kx", label="paper (MimicGen)")
+    ax.set_xticks(np.arange(len(SINGLE)), SINGLE)
     ax.set_ylabel(f"subgoal variance [{unit}]")
     ax.set_title(os.path.basename(dataset))
+    ax.legend(fontsize=8)
     fig.tight_layout()
     out = os.path.splitext(dataset)[0] + ".variance.png"
     fig.savefig(out, dpi=110)

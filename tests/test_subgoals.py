@@ -164,3 +164,31 @@ def test_cli_label_variance_plot(D, tmp_path):
     assert os.path.exists(str(tmp_path / "toy.variance.png")) and os.path.exists(str(tmp_path / "toy.timeline_demo_1.png"))
     r = run("label", str(tmp_path / "missing.hdf5"))
     assert r.returncode == 2 and "collect" in r.stderr
+
+
+def test_variance_per_camera_and_both(D, tmp_path):
+    """Two cameras: one column each, checked against a direct loop over the groups, and
+    "both" (frames side by side, equal pixel counts) = the mean of the two columns."""
+    path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
+    rng = np.random.default_rng(1)
+    with h5py.File(path, "a") as f:
+        for n in f["data"]:
+            T = f[f"data/{n}/actions"].shape[0]
+            for k in ("agentview_image", "robot0_eye_in_hand_image"):
+                f[f"data/{n}/obs"].create_dataset(k, data=rng.integers(0, 256, (T, 6, 6, 3), dtype=np.uint8))
+    args = S.Args(dataset=path, embedder="state")
+    S.label(path, args)
+    table = S.variance(path, args)
+    assert list(table) == ["agentview", "eye-in-hand", "both"]
+    demos = D.load_demos(path, ["robot0_eef_pos", "object", "agentview_image"], "all")
+    with h5py.File(S.sidecar_path(path), "r") as f:
+        emb = {n: f[f"embedding/{n}"][()] for n in demos}
+    groups, _ = S.similar_state_groups(emb, 0.0)
+    idx = S.load_labels(path, "time-1")
+    per_group = []
+    for members in groups:
+        x = np.array([demos[b]["obs"]["agentview_image"][idx[b][s]] for b, s in members], dtype=np.float64)
+        per_group.append(np.mean(((x - x.mean(0)) ** 2).mean(0)))
+    assert table["agentview"]["time-1"] == pytest.approx(np.mean(per_group))
+    for c in S.SINGLE:
+        assert table["both"][c] == pytest.approx((table["agentview"][c] + table["eye-in-hand"][c]) / 2)
