@@ -305,12 +305,11 @@ def train(args):
     os.makedirs(args.run, exist_ok=True)
     ckpt_path = os.path.join(args.run, "checkpoint.pt")
     csv_path = os.path.join(args.run, "losses.csv")
-    if os.path.exists(ckpt_path):
-        ck = load_checkpoint(ckpt_path)
-        if ck["step"] >= args.steps:      # finished: nothing to do, with or without --resume
-            print(f"{ckpt_path} is complete ({ck['step']} steps)")
-            return ckpt_path
-    if os.path.exists(ckpt_path) and not args.resume:
+    ck = load_checkpoint(ckpt_path) if os.path.exists(ckpt_path) else None
+    if ck is not None and ck["step"] >= args.steps:      # finished: nothing to do, with or without --resume
+        print(f"{ckpt_path} is complete ({ck['step']} steps)")
+        return ckpt_path
+    if ck is not None and not args.resume:
         raise TrainingError(f"{ckpt_path} exists (step {ck['step']} of {args.steps}); pass --resume to continue "
                             f"it or choose another --run folder.")
     prepare(args)
@@ -324,7 +323,7 @@ def train(args):
     spec = model_spec(args, data, stats)
     models = build_models(spec)
     vip = S.vip_weights_path(args.dataset)
-    if spec["image"] and models["planner"] is not None and os.path.exists(vip) and not args.resume:
+    if spec["image"] and models["planner"] is not None and os.path.exists(vip) and ck is None:
         # Sec. IV-B: the shared encoder starts from the VIP-trained one of 02_subgoals.py
         models["planner"].encoder.load_state_dict(torch.load(vip, map_location="cpu", weights_only=True))
         print(f"planner image encoder initialised from {vip}")
@@ -335,8 +334,7 @@ def train(args):
     if models["disc"] is not None:
         opts["disc"] = torch.optim.Adam(models["disc"].parameters(), lr=args.lr)
     start = 0
-    if args.resume and os.path.exists(ckpt_path):
-        ck = load_checkpoint(ckpt_path)
+    if ck is not None:                # here only with --resume
         for k, sd in ck["models"].items():
             models[k].load_state_dict(sd)
         for k, sd in ck["opts"].items():

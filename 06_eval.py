@@ -166,20 +166,32 @@ def initial_state(env, seed, i):
     return env.reset()
 
 
-def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
-    """One evaluation rollout. Returns its record; `frames` (a list) collects video frames."""
-    # the goal: the scripted expert's final observation from this initial state
+def expert_run(env, expert_cls, seed, i, keep=False):
+    """The scripted expert from trial i's initial state: (observations, success). Its last
+    observation is the trial's goal; keep=False keeps only that one."""
     obs = initial_state(env, seed, i)
     expert = expert_cls(env, np.random.default_rng([seed, i, SEED_TAG, 1]))
-    goal_obs, expert_ok = obs, False
+    run, ok = [obs], False
     for _ in range(env.horizon):
         a = expert.act()
         if a is None:
             break
-        goal_obs, _, done, info = env.step(a)
-        expert_ok = bool(info["success"])
+        obs, _, done, info = env.step(a)
+        if keep:
+            run.append(obs)
+        else:
+            run[-1] = obs
+        ok = bool(info["success"])
         if done:
             break
+    return run, ok
+
+
+def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
+    """One evaluation rollout. Returns its record; `frames` (a list) collects video frames."""
+    # the goal: the scripted expert's final observation from this initial state
+    run, expert_ok = expert_run(env, expert_cls, seed, i)
+    goal_obs = run[-1]
     # restart from the same state and let the agent act
     obs = initial_state(env, seed, i)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws

@@ -86,6 +86,7 @@ STEPS = {"state": 2000, "image": 500}
 PAPER = {  # Table II, successes of 20: (Task 1, Task 2)
     "goal": (1, 0), "time-1": (3, 0), "time-2": (3, 1), "visual-1": (3, 2), "visual-2": (5, 3),
     "language-1": (8, 4), "pds-t2": (6, 4), "pds-v1": (7, 4), "pds-v2": (8, 6), "pds-l1": (13, 8)}
+TASKS = {"push1": ("Task 1", "push to the goal"), "push2": ("Task 2", "around the obstacle")}  # PAPER's columns
 NAMES = {"goal": "Goal-Cond.", "time-1": "Time-I", "time-2": "Time-II", "visual-1": "Visual-I",
          "visual-2": "Visual-II", "language-1": "Language-I", "pds-t2": "PDS-t2", "pds-v1": "PDS-v1",
          "pds-v2": "PDS-v2", "pds-l1": "PDS-l1"}
@@ -186,17 +187,16 @@ def table(args):
                           f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
     task_list = sorted({r["task"] for r in records})
     got = {(r["policy"], r["task"]): r for r in records}
-    names = {"push1": "Task 1", "push2": "Task 2"}
-    head = " | ".join(f"{names.get(t, t)} (ours)" for t in task_list)
+    head = " | ".join(f"{TASKS[t][0]} (ours)" for t in task_list)
     lines = [f"Table II in simulation ({args.obs} observations, {records[0]['demos']} demos, "
              f"{records[0]['train_steps']} training steps per policy)", "",
-             f"| Policy | {head} | " + " | ".join(f"{names.get(t, t)} (paper, real)" for t in task_list) + " |",
+             f"| Policy | {head} | " + " | ".join(f"{TASKS[t][0]} (paper, real)" for t in task_list) + " |",
              "|---|" + "---|" * (2 * len(task_list))]
     for p in T.POLICIES:
         if not any((p, t) in got for t in task_list):
             continue
         ours = [f"{got[p, t]['successes']}/{len(got[p, t]['rollouts'])}" if (p, t) in got else "-" for t in task_list]
-        paper = [f"{PAPER[p][int(t[-1]) - 1]}/20" for t in task_list]
+        paper = [f"{PAPER[p][list(TASKS).index(t)]}/20" for t in task_list]
         lines.append(f"| {NAMES[p]} | " + " | ".join(ours + paper) + " |")
     # the trials' goals come from the scripted expert: how often it reached the goal itself
     expert = [next((f"{sum(o['expert_success'] for o in r['rollouts'])}/{len(r['rollouts'])}"
@@ -221,11 +221,11 @@ def bars(got, task_list, path, obs):
     for ax, t in zip(axes[0], task_list):
         ours = [got[p, t]["success_rate"] * 20 if (p, t) in got else np.nan for p in pols]
         ax.bar(x - 0.2, ours, 0.4, label=f"ours (sim, {obs})")
-        ax.bar(x + 0.2, [PAPER[p][int(t[-1]) - 1] for p in pols], 0.4, label="paper (real robot)")
+        ax.bar(x + 0.2, [PAPER[p][list(TASKS).index(t)] for p in pols], 0.4, label="paper (real robot)")
         ax.set_xticks(x, [NAMES[p] for p in pols], rotation=45, ha="right")
         ax.set_ylim(0, 20)
         ax.set_ylabel("successes of 20")
-        ax.set_title({"push1": "Task 1: push to the goal", "push2": "Task 2: around the obstacle"}.get(t, t))
+        ax.set_title(": ".join(TASKS[t]))
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -247,17 +247,7 @@ def figure(args, columns=4):
     ckpt = train_one(args, task, "image", policy)
     Env, Expert = tasks.get(task)
     env = Env(use_camera_obs=True)
-    obs = E.initial_state(env, args.seed, 0)
-    expert = Expert(env, np.random.default_rng([args.seed, 0, E.SEED_TAG, 1]))
-    run = [obs]
-    for _ in range(env.horizon):
-        a = expert.act()
-        if a is None:
-            break
-        obs, _, done, _ = env.step(a)
-        run.append(obs)
-        if done:
-            break
+    run, _ = E.expert_run(env, Expert, args.seed, 0, keep=True)
     agent = T.Agent(ckpt)
     agent.reset(run[-1])
     real = np.stack([o["agentview_image"] for o in run]).astype(np.float32) / 255   # (N, 84, 84, 3)

@@ -105,3 +105,17 @@ def test_fluctuation_summary_by_hand():
     text = E.fluctuation_summary([cell("time-1", 3), cell("visual-1", 1), cell("pds-l1", 1), cell("goal", 9)])
     assert "single 2.00, dual 1.00" in text and "100% more than dual" in text
     assert "50% less than" in E.fluctuation_summary([cell("time-1", 1), cell("pds-t2", 2)])
+
+
+def test_expert_run_keeps_the_run_or_only_its_goal():
+    """The goal a rollout gets is the last frame of the run the figure draws: same seed, same
+    states; the kept run is one observation per expert step plus the initial one."""
+    import tasks
+    Env, Expert = tasks.get("push1")
+    env = Env(horizon=60)
+    run, ok = E.expert_run(env, Expert, 0, 3, keep=True)
+    last, ok2 = E.expert_run(env, Expert, 0, 3)
+    assert len(run) == 61 and len(last) == 1 and not ok and not ok2     # 60 steps: the push is not done
+    for k in run[-1]:
+        np.testing.assert_array_equal(run[-1][k], last[0][k])
+    assert not np.allclose(run[0]["robot0_eef_pos"], run[-1]["robot0_eef_pos"])

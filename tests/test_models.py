@@ -190,12 +190,16 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(D, tmp_path):
     vip = torch.load(S.vip_weights_path(path), weights_only=True)
     run = str(tmp_path / "run")
     T.train(T.Args(task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2, log_every=1))
-    ck = torch.load(os.path.join(run, "checkpoint.pt"), weights_only=True)
-    enc = {k[len("encoder."):]: v for k, v in ck["models"]["planner"].items() if k.startswith("encoder.")}
-    w0, w2 = vip["net.0.weight"], enc["net.0.weight"]
-    assert (w2 - w0).abs().max() < 0.01                                  # two Adam steps away from VIP's
+    w0 = vip["net.0.weight"]
+    first = lambda r: torch.load(os.path.join(r, "checkpoint.pt"), weights_only=True)["models"]["planner"]["encoder.net.0.weight"]
+    assert (first(run) - w0).abs().max() < 0.01                          # two Adam steps away from VIP's
     fresh = importlib.import_module("03_cvae").Planner(10, 1, image=True).encoder.net[0].weight
     assert (fresh - w0).abs().max() > 0.05                               # ... not from a fresh init
+    # --resume on a run that has no checkpoint yet (how 06 and 07 make runs) starts from VIP too
+    run_r = str(tmp_path / "run_resume")
+    T.train(T.Args(task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2, log_every=1,
+                   resume=True))
+    torch.testing.assert_close(first(run_r), first(run))
     ag = T.Agent(os.path.join(run, "checkpoint.pt"))
     o = {k: v[3] for k, v in eps[0]["obs"].items()}
     ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
