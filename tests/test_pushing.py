@@ -96,3 +96,21 @@ def test_a_run_longer_than_asked_is_an_error_not_a_silent_mismatch(tiny):
     shorter = dataclasses.replace(P7.resolve(args), steps=3, results=args.results + "_short")
     with pytest.raises(T.TrainingError, match="holds a 6-step run"):
         P7.trials(shorter, "push1", "state", "goal")
+
+
+def test_table_columns_from_hand_written_records(tmp_path):
+    """Both tasks: each cell is k/n of its record, the paper columns are Table II's (Task 2
+    included), a policy missing on one task shows '-', and the expert row counts its goals."""
+    args = P7.Args(command="table", results=str(tmp_path))
+    outcomes = {("push1", "goal"): [1, 0, 1], ("push2", "goal"): [0, 0, 1], ("push2", "pds-l1"): [1, 1, 0]}
+    for (task, policy), succ in outcomes.items():
+        rolls = [{"i": i, "success": s, "expert_success": int(task == "push1" or i > 0)} for i, s in enumerate(succ)]
+        E.write_json(E.cell_path(args.results, task, "state", policy, 0, "pushing"),
+                     {"task": task, "obs": "state", "policy": policy, "scale": "pushing", "demos": 20,
+                      "train_steps": P7.STEPS["state"], "success_rate": sum(succ) / 3, "successes": sum(succ),
+                      "rollouts": rolls})
+    text = P7.table(args)
+    assert "| Goal-Cond. | 2/3 | 1/3 | 1/20 | 0/20 |" in text
+    assert "| PDS-l1 | - | 2/3 | 13/20 | 8/20 |" in text
+    assert "| *scripted expert (gives the goals)* | 3/3 | 2/3 | - | - |" in text
+    assert "Time-I" not in text
