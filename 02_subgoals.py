@@ -430,7 +430,7 @@ def variance(dataset, args):
     for j, col in enumerate(table):
         ax.bar(np.arange(len(SINGLE)) + (j - (len(table) - 1) / 2) * width, [table[col][c] for c in SINGLE],
                width, label=col)
-    if unit.startswith("pixels"):
+    if "state" not in cols:
         ax.plot([SINGLE.index(c) for c in PAPER_VARIANCE], list(PAPER_VARIANCE.values()), "kx", label="paper (MimicGen)")
     ax.set_xticks(np.arange(len(SINGLE)), SINGLE)
     ax.set_ylabel(f"subgoal variance [{unit}]")

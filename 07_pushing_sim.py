@@ -21,7 +21,7 @@ Sections
   4. Fig. 5(d, e): decoded subgoal images of an image-based planner beside the real frames
 
 Run
-  python 07_pushing_sim.py                 # the whole state-based study: 90 min on 2 cores
+  python 07_pushing_sim.py                 # the whole state-based study: ~1.5-2 h on 2 cores
   -> Table II (k/20 per policy and task, the paper's beside), results/pushing/table2_state.{md,png}
   python 07_pushing_sim.py --obs image     # the same with camera observations (hours on a CPU)
   python 07_pushing_sim.py figure          # results/pushing/fig5_push1_visual-1.png (trains the image run, ~15 min)
@@ -81,7 +81,7 @@ class Args:
 # ============================================================================ 1. Budget and the paper's table
 # DEVIATION: the paper does not give its real-robot training budget. With 20 demos (~5k
 # steps of data) the course network is trained for fewer steps than 05's course default
-# (5000), so that the twenty runs fit a laptop: ~1.5 min each on 2 cores (state).
+# (5000), so that the twenty runs fit a laptop: 1.5-3.5 min each on 2 cores (state).
 STEPS = {"state": 2000, "image": 500}
 PAPER = {  # Table II, successes of 20: (Task 1, Task 2)
     "goal": (1, 0), "time-1": (3, 0), "time-2": (3, 1), "visual-1": (3, 2), "visual-2": (5, 3),

@@ -208,7 +208,7 @@ class Push2Expert(Push1Expert):
     """Around the obstacle along the env's path: beside its near edge, its middle, its far
     edge, then the goal."""
 
-    tols = (0.015, 0.02, 0.04, 0.012)    # beside the obstacle: on the line; past it: roughly; the goal
+    tols = (0.015, 0.02, 0.04, 0.012)    # near edge, middle: on the line; far edge: roughly; the goal
 
     def waypoints(self):
         return [lambda p=p: p for p in self.env.path()]
