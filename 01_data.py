@@ -4,7 +4,7 @@ The paper trains on MimicGen's "core" datasets (Sec. V-A): 1000 machine-generate
 suboptimal demonstrations per task, failures included. Those files and MimicGen's envs
 cannot be had here, so this chapter makes data of the same kind: each task's scripted
 expert (tasks/) is run with MimicGen-like noise and varied speed, and written in the
-same layout (DESIGN.md section 2), so a real MimicGen file loads through the same code.
+same layout (docs/data.md), so a real MimicGen file loads through the same code.
 
 Sections
   1. Layout      the HDF5 schema, written atomically; the checks a reader runs
@@ -12,39 +12,44 @@ Sections
   3. Collection  expert episodes in worker processes -> one file (`collect`)
   4. Training    normalisation statistics; length-10 sequence batches (robomimic padding)
   5. Replay      reset an env to a stored state and get back the stored observation
-  6. Summary     `info`
+  6. Summary     `info`;  7. figures, and every chapter's command line (tyro; UserError: exit 2)
 
 Run
   python 01_data.py collect --task coffee --n 20 --workers 2   # ~25 s on 2 cores -> data/coffee.hdf5
   python 01_data.py collect --task coffee --n 20 --images      # + 84x84 agentview / wrist frames, ~4 min
   python 01_data.py info data/coffee.hdf5                 # demos, lengths, keys, masks, checks
 
-Imports tasks/; imported by 02_subgoals.py and later chapters
-(`importlib.import_module("01_data")`).
+Imports tasks/ (its UserError, re-exported here); imported by 02_subgoals.py and later
+chapters (`data = importlib.import_module("01_data")`).
 """
-import argparse
 import json
 import multiprocessing as mp
 import os
 import sys
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
 import h5py
 import numpy as np
+import tyro
 from tqdm import tqdm
+
+import tasks
+from tasks import UserError
 
 LOW_DIM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"]  # robomimic defaults
 IMAGE_KEYS = ["agentview_image", "robot0_eye_in_hand_image"]
 SUITE_VERSION = "pds-tasks-0.1 (robosuite 1.5 re-creation of MimicGen D0)"
+STD_FLOOR = 0.1   # observation normaliser's smallest std (docs/environment.md: why a floor)
+DatasetPath = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="DATASET")]   # a command's first word
 
 
 @dataclass
 class Args:
-    command: str = "collect"
-    """collect | info"""
+    """`collect`: run a task's scripted expert and write the episodes in MimicGen's layout."""
     task: str = "coffee"
-    """task name (DESIGN.md 1b)"""
+    """task name (docs/names.md)"""
     n: int = 200
     """successful demos to collect (MimicGen keeps generating until it has n)"""
     images: bool = False
@@ -63,12 +68,12 @@ class Args:
     """fraction of successful demos in mask/valid"""
     out: str = ""
     """output path; default data/<task>.hdf5 (data/<task>_image.hdf5 with --images)"""
-    file: str = ""
-    """dataset path for `info`"""
 
 
-class DataError(Exception):
-    """A dataset that is missing or not in the expected layout (message says what to do)."""
+@dataclass
+class Info:
+    """`info`: summarise a dataset (DATASET: its path) and check its layout."""
+    file: DatasetPath
 
 
 # ============================================================================ 1. Layout
@@ -131,29 +136,29 @@ def demo_sort_key(name):
 
 
 def check_layout(f, path="dataset"):
-    """Raise DataError (one sentence, with what to do) unless `f` is a robomimic-layout file."""
+    """Raise UserError (one sentence, with what to do) unless `f` is a robomimic-layout file."""
     if "data" not in f:
-        raise DataError(f"{path} has no 'data' group, so it is not a robomimic/MimicGen dataset; "
+        raise UserError(f"{path} has no 'data' group, so it is not a robomimic/MimicGen dataset; "
                         f"make one with `python 01_data.py collect --task coffee`.")
     demos = [k for k in f["data"].keys() if k.startswith("demo")]
     if not demos:
-        raise DataError(f"{path} has no data/demo_* groups; re-run collection.")
+        raise UserError(f"{path} has no data/demo_* groups; re-run collection.")
     if "env_args" not in f["data"].attrs:
-        raise DataError(f"{path}: data.attrs['env_args'] is missing; re-run collection "
+        raise UserError(f"{path}: data.attrs['env_args'] is missing; re-run collection "
                         f"(robomimic files carry the env description there).")
     for d in demos:
         g = f["data"][d]
         for need in ("actions", "states", "obs"):
             if need not in g:
-                raise DataError(f"{path}: data/{d} has no '{need}'; the file is incomplete or not "
+                raise UserError(f"{path}: data/{d} has no '{need}'; the file is incomplete or not "
                                 f"in robomimic layout, re-run collection.")
         T = g["actions"].shape[0]
         if g["actions"].ndim != 2 or g["actions"].shape[1] != 7:
-            raise DataError(f"{path}: data/{d}/actions has shape {g['actions'].shape}, expected (T, 7) "
+            raise UserError(f"{path}: data/{d}/actions has shape {g['actions'].shape}, expected (T, 7) "
                             f"OSC_POSE deltas.")
         for k, v in g["obs"].items():
             if v.shape[0] != T:
-                raise DataError(f"{path}: data/{d}/obs/{k} has {v.shape[0]} steps but actions has {T}; "
+                raise UserError(f"{path}: data/{d}/obs/{k} has {v.shape[0]} steps but actions has {T}; "
                                 f"the file is corrupt, re-run collection.")
     return sorted(demos, key=demo_sort_key)
 
@@ -165,15 +170,15 @@ def open_dataset(path):
         hint = ""
         if os.path.exists(path + ".partial"):
             hint = " (a .partial file is there: that collection was interrupted)"
-        raise DataError(f"no dataset at {path}{hint}; create it with "
+        raise UserError(f"no dataset at {path}{hint}; create it with "
                         f"`python 01_data.py collect --task <task>`.")
     try:
         f = h5py.File(path, "r")
     except OSError as e:
-        raise DataError(f"{path} is not a readable HDF5 file ({e}); delete it and re-run collection.")
+        raise UserError(f"{path} is not a readable HDF5 file ({e}); delete it and re-run collection.")
     try:
         check_layout(f, path)
-    except DataError:
+    except UserError:
         f.close()
         raise
     return f
@@ -205,7 +210,7 @@ def load_demo(f, name, keys=None):
     obs_keys = list(g["obs"].keys()) if keys is None else keys
     missing = [k for k in obs_keys if k not in g["obs"]]
     if missing:
-        raise DataError(f"data/{name}/obs lacks {missing}; the file has {list(g['obs'].keys())} "
+        raise UserError(f"data/{name}/obs lacks {missing}; the file has {list(g['obs'].keys())} "
                         f"(collect with --images for image keys).")
     success = int(g.attrs.get("success", 1))
     rewards = g["rewards"][()] if "rewards" in g else np.eye(1, T, T - 1)[0] * success
@@ -240,7 +245,6 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
     Returns the episode as arrays: obs_t / states_t are recorded *before* action a_t, as
     robomimic does; subtask signals are the plan predicates evaluated after each step.
     """
-    import tasks
     Env, Expert = tasks.get(task)
     if env is None:
         env = Env(use_camera_obs=images, camera_size=camera_size)
@@ -294,7 +298,6 @@ def _worker_episode(job):
 
 def collect(args):
     """Run episodes (seed, 0), (seed, 1), ... until `n` succeed; write them to one file."""
-    import tasks
     Env, _ = tasks.get(args.task)  # unknown task -> clear error before anything starts
     out = args.out or os.path.join("data", f"{args.task}{'_image' if args.images else ''}.hdf5")
     env_args_ = Env.env_args_static(args.images, args.camera_size)
@@ -335,8 +338,8 @@ def collect(args):
 
 
 # ============================================================================ 4. Training data
-def normalization_stats(demos, keys, std_floor=0.1):
-    """Per-dimension mean and std over all steps; std floored (DESIGN.md section 7:
+def normalization_stats(demos, keys, std_floor=STD_FLOOR):
+    """Per-dimension mean and std over all steps; std floored (docs/environment.md:
     near-constant dimensions, e.g. the quaternion of an object at rest, otherwise blow up
     the moment a rollout drifts)."""
     stats = {}
@@ -361,7 +364,7 @@ class SequenceDataset:
     pad_mask 0. Arrays live in one (N, D) block so a batch is a single fancy-index gather.
     """
 
-    def __init__(self, demos, keys, seq_len=10, extra=None):
+    def __init__(self, demos, keys, seq_len, extra=None):
         self.keys, self.seq_len = keys, seq_len
         names = list(demos)
         lengths = np.array([len(demos[n]["actions"]) for n in names])
@@ -408,7 +411,6 @@ def reset_to(env, state, model_file=None):
 
 def env_from_file(f, images=None):
     """Build the task env a dataset was made with."""
-    import tasks
     a = env_args(f)
     name = a.get("task") or a["env_name"]
     kw = a.get("env_kwargs", {})
@@ -418,7 +420,7 @@ def env_from_file(f, images=None):
 
 # ============================================================================ 6. Summary
 def info(path):
-    """Print a dataset summary; raise DataError on layout problems."""
+    """Print a dataset summary; raise UserError on layout problems."""
     with open_dataset(path) as f:
         demos = check_layout(f, path)
         a = env_args(f)
@@ -444,48 +446,55 @@ def info(path):
             first = {k: int(np.argmax(sig[k][()])) if sig[k][()].any() else None for k in sig}
             print(f"  subtask signals (demo 0, first step set): {first}")
         if (np.abs(acts) > 1 + 1e-6).any():
-            raise DataError(f"{path}: actions leave [-1, 1]; these are not normalised OSC deltas.")
+            raise UserError(f"{path}: actions leave [-1, 1]; these are not normalised OSC deltas.")
 
 
-def build_parser(args_cls, description, commands, positional):
-    """The argparse for a chapter's @dataclass of arguments (CleanRL's convention: each
-    field's docstring line is its --help). Every numbered file parses its Args this way."""
-    import inspect
-    src = inspect.getsource(args_cls).splitlines()
-    doc = {line.strip().split(":")[0]: src[i + 1].strip().strip('"')
-           for i, line in enumerate(src[:-1]) if ":" in line and not line.strip().startswith(('"', "#"))}
-    p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    if commands:
-        p.add_argument("command", choices=commands)
-    if positional:
-        p.add_argument(positional, nargs="?", default="", help=doc.get(positional, ""))
-    for name, f in args_cls.__dataclass_fields__.items():
-        if name in ("command", positional):
-            continue
-        flag = "--" + name.replace("_", "-")
-        if f.type is bool or f.type == "bool":
-            p.add_argument(flag, action="store_true", help=doc.get(name, ""))
-        else:
-            p.add_argument(flag, type=type(f.default), default=f.default, help=doc.get(name, ""))
-    return p
+# ============================================================================ 7. Figures, command line
+def pyplot():
+    """matplotlib's pyplot on the Agg backend: figures go to files, no display needed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
 
 
-def parse(argv=None):
-    p = build_parser(Args, __doc__.split("\n")[0], ["collect", "info"], "file")
-    return Args(**vars(p.parse_args(argv)))
+def save_figure(fig, path, dpi=110, say=True):
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    if say:
+        print(f"wrote {path}")
+    return path
+
+
+def cli(main, commands, default=None, defaults=None, argv=None):
+    """Every chapter's command line: tyro over a dataclass (CleanRL's convention: a field is
+    a flag, its docstring the --help), or over {word: dataclass}, the first word picking one
+    (else `default`). `defaults(cls, argv)` may give the instance the flags override (05's
+    scales); `--verbose` lets robosuite's log through. A UserError is one line on stderr and
+    exit 2; any other exception is a bug and keeps its traceback."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--verbose" in argv:
+        argv.remove("--verbose")
+        os.environ["PDS_VERBOSE"] = "1"                   # read by tasks' log filter, in workers too
+    commands, default = (commands, default) if isinstance(commands, dict) else ({None: commands}, None)
+    word = argv.pop(0) if argv and argv[0] in commands else default
+    script = os.path.basename(sys.argv[0])
+    about = (commands[word].__doc__ or "").strip() + "\n\n--verbose: robosuite's start-up log on the console too"
+    if word:
+        about += f"\ncommands: {' | '.join(commands)} (default {default}; `{script} WORD --help` for each)"
+    try:
+        cls = commands[word]
+        args = tyro.cli(cls, args=argv, default=defaults(cls, argv) if defaults else None,
+                        prog=f"{script} {word}" if word else script, description=about)
+        return main(args)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
 
 
 def main(args):
-    if args.command == "collect":
-        return collect(args)
-    if not args.file:
-        raise DataError("`info` needs a dataset path, e.g. `python 01_data.py info data/coffee.hdf5`.")
-    info(args.file)
+    return info(args.file) if isinstance(args, Info) else collect(args)
 
 
 if __name__ == "__main__":
-    try:
-        main(parse())
-    except (DataError, KeyError) as e:
-        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
-        sys.exit(2)
+    cli(main, {"collect": Args, "info": Info}, default="collect")

@@ -32,39 +32,52 @@ Imports 01_data.py and 02_subgoals.py; imported by 05_train.py (04_policy.py is 
 """
 import importlib
 import math
-import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+import tyro
 from tqdm import tqdm
 
-D = importlib.import_module("01_data")
-S = importlib.import_module("02_subgoals")
+data = importlib.import_module("01_data")
+subgoals = importlib.import_module("02_subgoals")
 
 
 @dataclass
 class Args:
-    dataset: str = ""
-    """labelled dataset (02_subgoals.py label writes the labels)"""
-    defs: str = "pds-l1"
-    """subgoal definition (a dual one trains the shared-latent planner)"""
+    """The planner's architecture and loss, each the paper's (or robomimic's) default, once.
+    05_train.py nests this as `--planner.*`."""
     latent: int = 64
     """latent size of l_t (Sec. IV-B: 64 in all methods)"""
     modes: int = 10
     """GMM prior modes (robomimic's default, learned weights)"""
-    hidden: str = "300,400"
+    hidden: tuple[int, ...] = (300, 400)
     """MLP layer sizes of posterior, prior and decoder (robomimic's VAE defaults)"""
     beta: float = 1.0
     """maximum KL weight reached in each annealing cycle (Eq. 11)"""
     cycles: int = 4
     """cyclical annealing: number of cycles M (Fu et al. 2019)"""
     ratio: float = 0.5
-    """cyclical annealing: fraction R of each cycle spent ramping beta up"""
+    """cyclical annealing: fraction R of each cycle spent ramping beta up (Fu et al. 2019)"""
     sigma: float = 0.1
     """decoder standard deviation of the Gaussian likelihood (normalised units or pixels in [0, 1])"""
+    gan_weight: float = 0.0
+    """patch-GAN weight on the decoded subgoal frames (image obs; 0 turns it off)"""
+    vip_weight: float = 1.0
+    """VIP loss weight on the planner's frame embedding, for policies with a time-I subgoal (image obs)"""
+
+
+@dataclass
+class Run:
+    """The planner alone on a labelled dataset (state observations): a short demonstration run."""
+    dataset: data.DatasetPath
+    """labelled dataset (02_subgoals.py label writes the labels)"""
+    defs: str = "pds-l1"
+    """policy whose subgoals the planner learns (a dual one trains the shared-latent planner)"""
+    planner: Annotated[Args, tyro.conf.OmitArgPrefixes] = field(default_factory=Args)
     steps: int = 500
     """gradient steps"""
     batch: int = 256
@@ -97,7 +110,7 @@ def kl_single_sample(z, q_mu, q_logvar, logits, p_mu, p_logvar):
     return gaussian_log_prob(z, q_mu, q_logvar) - gmm_log_prob(z, logits, p_mu, p_logvar)   # (B,)
 
 
-def cyclical_beta(step, total, cycles=4, ratio=0.5, beta_max=1.0):
+def cyclical_beta(step, total, cycles, ratio, beta_max):
     """Fu et al. (2019): tau = (t mod ceil(T / M)) / (T / M); beta = tau / R while tau <= R, else 1."""
     period = total / cycles
     tau = (step % math.ceil(period)) / period
@@ -169,20 +182,21 @@ class Planner(nn.Module):
     agentview frames (B, 84, 84, 3) uint8 for `image`, for s_t, g and each of the n_sub
     subgoals (n_sub = 2 for a dual definition: one latent, both reconstructed)."""
 
-    def __init__(self, obs_dim, n_sub=1, latent=64, modes=10, hidden=(300, 400), sigma=0.1,
-                 image=False, embed_dim=32):
+    def __init__(self, obs_dim, n_sub, cfg, image=False, embed_dim=0):
+        """cfg: this chapter's Args; embed_dim: the image encoder's size (02's VIP size)."""
         super().__init__()
-        self.image, self.n_sub, self.sigma, self.latent = image, n_sub, sigma, latent
+        latent, hidden = cfg.latent, tuple(cfg.hidden)
+        self.image, self.n_sub, self.sigma, self.latent = image, n_sub, cfg.sigma, latent
         if image:
             # Sec. IV-B: one encoder shared by the observation, subgoal and goal images
-            self.encoder = S.FrameEncoder(embed_dim)
+            self.encoder = subgoals.FrameEncoder(embed_dim)
             feat = embed_dim
         else:
             self.encoder = nn.Identity()
             feat = obs_dim
         cond = 2 * feat                                                      # [s_t, g]
         self.posterior = mlp([n_sub * feat + cond, *hidden], 2 * latent)
-        self.prior = GMMPrior(cond, hidden, latent, modes)
+        self.prior = GMMPrior(cond, hidden, latent, cfg.modes)
         if image:
             self.decoder = nn.Sequential(mlp([latent + cond, *hidden], hidden[-1]), ImageDecoder(hidden[-1], n_sub))
         else:
@@ -196,7 +210,7 @@ class Planner(nn.Module):
         out = self.decoder(torch.cat([l, c], -1))
         return out if self.image else out.view(len(l), self.n_sub, -1)
 
-    def forward(self, s, g, sub, beta=1.0):
+    def forward(self, s, g, sub, beta):
         """s, g: (B, ...); sub: (B, n_sub, ...). Returns l_t (B, Z) sampled from the posterior
         (the policy reads it in training) and the loss terms."""
         c = self.condition(s, g)                                             # (B, 2F)
@@ -248,8 +262,8 @@ def subgoal_arrays(demos, labels, stats, keys):
     x, sub_rows, goal_row, start = [], [], [], 0
     for n, d in demos.items():
         T = len(d["actions"])
-        x.append(D.obs_vector(d["obs"], stats, keys))
-        idx = np.asarray(labels[n]).reshape(T, -1)
+        x.append(data.obs_vector(d["obs"], stats, keys))
+        idx = labels[n]                                                      # (T, n_sub)
         sub_rows.append(start + idx)
         goal_row.append(np.full(T, start + T - 1))
         start += T
@@ -257,24 +271,23 @@ def subgoal_arrays(demos, labels, stats, keys):
 
 
 def main(args):
-    if not args.dataset:
-        raise D.DataError("give a labelled dataset, e.g. `python 03_cvae.py data/coffee.hdf5` "
-                          "(after `python 02_subgoals.py label data/coffee.hdf5`).")
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    name = S.canonical(args.defs)
-    keys = D.LOW_DIM_KEYS
-    labels = S.load_labels(args.dataset, name)
-    demos = D.load_demos(args.dataset, keys, "all")
-    stats = D.normalization_stats(demos, keys)
+    name = subgoals.canonical(args.defs)
+    if not subgoals.parts(name):
+        raise data.UserError("the goal-conditioned policy has no planner; pass --defs with a subgoal definition.")
+    keys = data.LOW_DIM_KEYS
+    labels = subgoals.load_labels(args.dataset, subgoals.parts(name))
+    demos = data.load_demos(args.dataset, keys, "all")
+    stats = data.normalization_stats(demos, keys)
     x, sub_rows, goal_row = subgoal_arrays(demos, labels, stats, keys)
-    net = Planner(x.shape[1], sub_rows.shape[1], args.latent, args.modes,
-                  tuple(int(h) for h in args.hidden.split(",")), args.sigma).to(args.device)
+    cfg = args.planner
+    net = Planner(x.shape[1], sub_rows.shape[1], cfg).to(args.device)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     X = torch.as_tensor(x, device=args.device)
     for step in (bar := tqdm(range(args.steps), desc="planner", unit="step")):
         r = torch.as_tensor(rng.integers(len(x), size=args.batch), device=args.device)
-        beta = cyclical_beta(step, args.steps, args.cycles, args.ratio, args.beta)
+        beta = cyclical_beta(step, args.steps, cfg.cycles, cfg.ratio, cfg.beta)
         _, loss, info, _ = net(X[r], X[goal_row[r.cpu()]], X[sub_rows[r.cpu()]], beta)
         opt.zero_grad()
         loss.backward()
@@ -292,8 +305,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    try:
-        main(Args(**vars(D.build_parser(Args, __doc__.split("\n")[0], None, "dataset").parse_args())))
-    except (D.DataError, KeyError) as e:
-        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
-        sys.exit(2)
+    data.cli(main, Run)

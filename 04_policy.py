@@ -30,63 +30,76 @@ Run
 Imports 01_data.py and 02_subgoals.py (its FrameEncoder); imported by 05_train.py.
 """
 import importlib
-import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+import tyro
 from tqdm import tqdm
 
-D = importlib.import_module("01_data")
-S = importlib.import_module("02_subgoals")
+data = importlib.import_module("01_data")
+subgoals = importlib.import_module("02_subgoals")
 
 PROPRIO_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
 
 
 @dataclass
 class Args:
-    dataset: str = ""
-    """dataset to clone (state observations)"""
+    """The action policy's architecture, each robomimic's BC-RNN-GMM default (the paper's
+    policy), once. 05_train.py nests this as `--policy-net.*`."""
     hidden: int = 400
-    """LSTM hidden size (robomimic BC-RNN: 400 for state, 1000 for images)"""
+    """LSTM hidden size, state observations (robomimic BC-RNN)"""
+    image_hidden: int = 1000
+    """LSTM hidden size, image observations (robomimic BC-RNN)"""
     layers: int = 2
     """LSTM layers (robomimic BC-RNN)"""
     modes: int = 5
     """GMM modes (robomimic BC-RNN-GMM)"""
     seq_len: int = 10
-    """training window length (robomimic)"""
+    """training window length; the LSTM state is reset this often at rollout (robomimic)"""
+    min_std: float = 1e-4
+    """floor added to each softplus std of the GMM (robomimic's min_std)"""
+    eval_std: float = 1e-4
+    """std of the chosen mode at rollout (robomimic's low-noise evaluation)"""
+    image_feat: int = 64
+    """features per camera from each frame encoder (image observations)"""
+
+
+@dataclass
+class Run:
+    """Behaviour cloning of the goal-conditioned baseline on a dataset: a short demonstration run."""
+    dataset: data.DatasetPath
+    """dataset to clone (state observations)"""
+    policy_net: Annotated[Args, tyro.conf.OmitArgPrefixes] = field(default_factory=Args)
     steps: int = 300
     """gradient steps"""
-    batch: int = 100
-    """windows per step (robomimic)"""
-    lr: float = 1e-4
-    """Adam learning rate (robomimic)"""
+    batch: int = 64
+    """windows per step (05_train.py trains with robomimic's 100)"""
+    lr: float = 1e-3
+    """Adam learning rate (higher than robomimic's 1e-4, so a short run shows the fall)"""
     seed: int = 0
     """seed"""
     device: str = "cpu"
     """cpu | cuda"""
 
 
-MIN_STD = 1e-4          # robomimic's min_std
-LOW_NOISE_STD = 1e-4    # robomimic's low-noise evaluation
-
-
 # ============================================================================ 1. GMM head
 class GMMHead(nn.Module):
     """h (..., H) -> logits (..., K), means (..., K, A) tanh-squashed, stds (..., K, A)."""
 
-    def __init__(self, hidden, act_dim=7, modes=5):
+    def __init__(self, hidden, act_dim, modes, min_std):
         super().__init__()
-        self.K, self.A = modes, act_dim
+        self.K, self.A, self.min_std = modes, act_dim, min_std
         self.out = nn.Linear(hidden, modes * (1 + 2 * act_dim))
 
     def forward(self, h):
         o = self.out(h)
         logits = o[..., :self.K]
         mu, s = o[..., self.K:].unflatten(-1, (self.K, 2, self.A)).unbind(-2)
-        return logits, torch.tanh(mu), F.softplus(s) + MIN_STD
+        return logits, torch.tanh(mu), F.softplus(s) + self.min_std
 
 
 def gmm_log_prob(a, logits, mu, std):
@@ -103,11 +116,11 @@ class ObsEncoder(nn.Module):
     normalised proprio vector (robomimic uses ResNet-18 + spatial softmax; DEVIATION: a
     4-layer conv keeps CPU training possible)."""
 
-    def __init__(self, obs_dim, image=False, cameras=("agentview_image", "robot0_eye_in_hand_image"), feat=64):
+    def __init__(self, obs_dim, image, feat, cameras=("agentview_image", "robot0_eye_in_hand_image")):
         super().__init__()
         self.image, self.cameras = image, list(cameras)
         if image:
-            self.convs = nn.ModuleDict({c: S.FrameEncoder(feat) for c in self.cameras})
+            self.convs = nn.ModuleDict({c: subgoals.FrameEncoder(feat) for c in self.cameras})
             self.dim = feat * len(self.cameras) + obs_dim
         else:
             self.dim = obs_dim
@@ -126,12 +139,14 @@ class Policy(nn.Module):
     """LSTM over [observation features, cond] -> GMM over actions. cond is the planner's
     l_t (subgoal-conditioned) or the goal's features (goal-conditioned baseline)."""
 
-    def __init__(self, obs_dim, cond_dim, act_dim=7, hidden=400, layers=2, modes=5, image=False, seq_len=10):
+    def __init__(self, obs_dim, cond_dim, cfg, image=False, act_dim=7):
+        """cfg: this chapter's Args (the LSTM is cfg.image_hidden wide for images)."""
         super().__init__()
-        self.encoder = ObsEncoder(obs_dim, image)
-        self.rnn = nn.LSTM(self.encoder.dim + cond_dim, hidden, layers, batch_first=True)
-        self.head = GMMHead(hidden, act_dim, modes)
-        self.seq_len = seq_len
+        hidden = cfg.image_hidden if image else cfg.hidden
+        self.encoder = ObsEncoder(obs_dim, image, cfg.image_feat)
+        self.rnn = nn.LSTM(self.encoder.dim + cond_dim, hidden, cfg.layers, batch_first=True)
+        self.head = GMMHead(hidden, act_dim, cfg.modes, cfg.min_std)
+        self.seq_len, self.eval_std = cfg.seq_len, cfg.eval_std
         self.reset()
 
     def distribution(self, obs, cond, state=None):
@@ -155,16 +170,16 @@ class Policy(nn.Module):
     @torch.inference_mode()
     def act(self, obs, cond):
         """One action for one step (obs as the encoder takes it, without the (B, T) axes).
-        Low-noise eval: every std is 1e-4, a mode is drawn by its weight."""
+        Low-noise eval: every std is eval_std (1e-4), a mode is drawn by its weight."""
         if self._t % self.seq_len == 0:
-            self._state = None                      # DESIGN.md 5: reset every 10 steps, as trained
+            self._state = None                      # docs/models.md: reset every 10 steps, as trained
         self._t += 1
         add_bt = (lambda v: v[None, None]) if not isinstance(obs, dict) else (lambda v: {k: x[None, None] for k, x in v.items()})
         x = torch.cat([self.encoder(add_bt(obs))[0], cond[None]], -1)      # (1, F + C)
         h, self._state = lstm_step(self.rnn, x, self._state)                # (1, H)
         logits, mu, _ = self.head(h[0])
         k = torch.multinomial(torch.softmax(logits, -1), 1)[0]              # a mode, by its weight
-        a = mu[k] + LOW_NOISE_STD * torch.randn_like(mu[k])
+        a = mu[k] + self.eval_std * torch.randn_like(mu[k])
         return a.clamp(-1, 1).cpu().numpy()
 
 
@@ -190,23 +205,20 @@ def lstm_step(rnn, x, state=None):
 
 # ============================================================================ 4. Standalone
 def main(args):
-    if not args.dataset:
-        raise D.DataError("give a dataset, e.g. `python 04_policy.py data/coffee.hdf5`.")
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    keys = D.LOW_DIM_KEYS
-    demos = D.load_demos(args.dataset, keys, "all")
-    stats = D.normalization_stats(demos, keys)
-    data = D.SequenceDataset(demos, keys, args.seq_len)
-    x = torch.as_tensor(D.obs_vector(data.arrays, stats, keys))              # (N, D)
-    acts = torch.as_tensor(data.arrays["actions"])
-    goal_row = torch.as_tensor(data.demo_end[data.index_demo])               # (N,)
-    net = Policy(x.shape[1], x.shape[1], hidden=args.hidden, layers=args.layers,
-                 modes=args.modes, seq_len=args.seq_len).to(args.device)
+    keys = data.LOW_DIM_KEYS
+    demos = data.load_demos(args.dataset, keys, "all")
+    stats = data.normalization_stats(demos, keys)
+    seq = data.SequenceDataset(demos, keys, args.policy_net.seq_len)
+    x = torch.as_tensor(data.obs_vector(seq.arrays, stats, keys))           # (N, D)
+    acts = torch.as_tensor(seq.arrays["actions"])
+    goal_row = torch.as_tensor(seq.demo_end[seq.index_demo])                 # (N,)
+    net = Policy(x.shape[1], x.shape[1], args.policy_net).to(args.device)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     first = None
     for step in (bar := tqdm(range(args.steps), desc="policy", unit="step")):
-        rows, mask = data.rows(rng.integers(len(data), size=args.batch))
+        rows, mask = seq.rows(rng.integers(len(seq), size=args.batch))
         rows = torch.as_tensor(rows)
         batch = {"obs": x[rows], "cond": x[goal_row[rows]], "actions": acts[rows],
                  "pad_mask": torch.as_tensor(mask)}
@@ -221,8 +233,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    try:
-        main(Args(**vars(D.build_parser(Args, __doc__.split("\n")[0], None, "dataset").parse_args())))
-    except (D.DataError, KeyError) as e:
-        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
-        sys.exit(2)
+    data.cli(main, Run)

@@ -7,8 +7,8 @@ observation as the goal g, then restarts from the same state and lets the traine
 (05_train.py) act for the task's horizon: every goal is reachable and every rollout is
 reproducible from (seed, index) alone, whatever the number of worker processes.
 
-Subgoal fluctuation (Sec. V-B; the paper's measure is lost with Sec. III-B, DESIGN.md 6
-reconstructs it): each predicted subgoal is mapped to task progress, the normalised time
+Subgoal fluctuation (Sec. V-B; the paper's measure is lost with Sec. III-B,
+docs/evaluation.md reconstructs it): each predicted subgoal is mapped to task progress, the normalised time
 index t / (T - 1) of its nearest demonstration frame; a step fluctuates when that progress
 drops by more than eta; a dual policy's step counts if either subgoal fluctuates.
 
@@ -26,6 +26,7 @@ Run
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
   python 06_eval.py table                # results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
+  Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
 Imports 01_data.py, 02_subgoals.py, 05_train.py; imported by 07_pushing_sim.py.
 """
@@ -36,7 +37,6 @@ import json
 import multiprocessing as mp
 import os
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 
@@ -44,31 +44,22 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-D = importlib.import_module("01_data")
-S = importlib.import_module("02_subgoals")
-T = importlib.import_module("05_train")
+data = importlib.import_module("01_data")
+subgoals = importlib.import_module("02_subgoals")
+training = importlib.import_module("05_train")
+UserError = data.UserError
 
 
 @dataclass
-class Args:
-    command: str = "eval"
-    """eval | sweep | table"""
-    policy: str = "pds-l1"
-    """policy name (DESIGN.md 1b; paper spellings accepted)"""
-    task: str = "coffee"
-    """task name"""
-    obs: str = "state"
-    """state | image"""
-    scale: str = "course"
-    """course | paper (sizes, demos, seeds x rollouts)"""
-    seeds: int = 0
-    """evaluation seeds (0: the scale's default, 3 course / 5 paper)"""
-    rollouts: int = 0
-    """rollouts per seed (0: the scale's default, 20 course / 100 paper)"""
+class Args(training.Args):
+    """`eval` (the default): train the cell if needed (every flag of 05_train.py applies),
+    then run its seeded rollouts; success mean +- std over seeds."""
+    seeds: int = 5
+    """evaluation seeds (Sec. V-D: 5)"""
+    rollouts: int = 100
+    """rollouts per seed (Sec. V-D: 100)"""
     workers: int = 0
-    """worker processes (0: all cores); results do not depend on it"""
-    steps: int = 0
-    """training steps if the model has to be trained (0: the scale's default)"""
+    """worker processes for rollouts and collection (0: all cores); results do not depend on it"""
     horizon: int = 0
     """rollout horizon (0: the task's, MimicGen's eval horizon)"""
     eta: float = 0.1
@@ -77,18 +68,33 @@ class Args:
     """sample l_t from the prior (mode by weight, then Gaussian) instead of its top mode's mean"""
     video: int = 0
     """also write this many rollout videos (MP4) to results/videos"""
-    tasks: str = "coffee"
-    """sweep: comma-separated tasks"""
-    policies: str = "all"
-    """sweep: comma-separated policies, or all"""
     results: str = "results"
     """results folder"""
-    device: str = "cpu"
-    """cpu | cuda (training; rollouts run on the CPU workers)"""
 
 
-EVAL = {"course": (3, 20), "paper": (5, 100)}     # seeds x rollouts (Sec. V-D: 5 x 100)
+@dataclass
+class Sweep(Args):
+    """`sweep`: evaluate every task x policy cell (each trained first if needed); the store resumes."""
+    tasks: str = "coffee"
+    """comma-separated tasks"""
+    policies: str = "all"
+    """comma-separated policies, or all"""
+
+
+@dataclass
+class Table:
+    """`table`: Table I (Markdown + heat-map PNG) and the fluctuation summary from the stored records."""
+    results: str = "results"
+    """results folder"""
+
+
+EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES
 SEED_TAG = 2026                                   # keeps evaluation draws apart from collection's
+
+
+def at_scale(scale, cls=Args, **changes):
+    """An evaluation configuration at a scale: 05's overrides, then the seeds x rollouts."""
+    return training.at_scale(scale, cls, **{**EVAL_SCALES.get(scale, {}), **changes})
 
 
 # ============================================================================ 1. Results store
@@ -105,11 +111,14 @@ def cell_path(results, task, obs, policy, seed, scale):
 
 
 def write_json(path, obj):
+    """Write atomically; returns the record as a reader will load it (tuples become lists)."""
     os.makedirs(os.path.dirname(path), exist_ok=True)
+    text = json.dumps(obj)
     tmp = path + ".partial"
     with open(tmp, "w") as f:
-        json.dump(obj, f)
+        f.write(text)
     os.replace(tmp, path)
+    return json.loads(text)
 
 
 def load_cells(results):
@@ -139,13 +148,13 @@ class ProgressMap:
     """Predicted subgoal -> progress of the nearest training-demo frame (t / (T - 1))."""
 
     def __init__(self, dataset, stats, image):
-        keys = ["agentview_image"] if image else D.LOW_DIM_KEYS
-        demos = D.load_demos(dataset, keys, "train")
+        keys = ["agentview_image"] if image else data.LOW_DIM_KEYS
+        demos = data.load_demos(dataset, keys, "train")
         self.image = image
         if image:
             self.frames = torch.as_tensor(np.concatenate([self._small(d["obs"]["agentview_image"]) for d in demos.values()]))
         else:
-            self.frames = torch.as_tensor(np.concatenate([D.obs_vector(d["obs"], stats, keys) for d in demos.values()]))
+            self.frames = torch.as_tensor(np.concatenate([data.obs_vector(d["obs"], stats, keys) for d in demos.values()]))
         self.progress = np.concatenate([np.arange(len(d["actions"])) / max(len(d["actions"]) - 1, 1) for d in demos.values()])
 
     @staticmethod
@@ -221,10 +230,10 @@ def _init_worker(ckpt, task, eta, horizon, sample=False):
     torch.set_flush_denormal(True)
     import tasks
     Env, Expert = tasks.get(task)
-    agent = T.Agent(ckpt, sample=sample)
-    image = agent.spec["image"]
+    agent = training.Agent(ckpt, sample=sample)
+    image = agent.image
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), expert=Expert, agent=agent, eta=eta,
-              pm=ProgressMap(agent.args["dataset"], agent.stats, image) if agent.models["planner"] else None)
+              pm=ProgressMap(agent.args.dataset, agent.stats, image) if agent.models["planner"] else None)
 
 
 def _run(job):
@@ -243,28 +252,21 @@ def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, sample=False):
 
 
 # ============================================================================ 4. Evaluate a cell
-def resolve(args):
-    import tasks
-    task = tasks.resolve(args.task)
-    policy = S.canonical(args.policy)
-    if args.scale not in EVAL:
-        raise KeyError(f"unknown scale {args.scale!r}; choose course or paper")
-    seeds, rollouts_ = EVAL[args.scale]
-    return dataclasses.replace(args, task=task, policy=policy, seeds=args.seeds or seeds,
-                               rollouts=args.rollouts or rollouts_, workers=args.workers or os.cpu_count() or 1)
-
-
 def train_args(args):
-    return T.resolve(T.Args(task=args.task, obs=args.obs, policy=args.policy, scale=args.scale, steps=args.steps,
-                            device=args.device, resume=True, workers=args.workers))
+    """05's configuration inside an evaluation's: the cell trains (or resumes) with it."""
+    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(training.Args)}
+    return training.with_paths(training.Args(**{**fields, "resume": True}))
 
 
 def evaluate(args):
-    """Train if needed, then evaluate every seed not yet in the store; returns the records."""
-    args = resolve(args)
+    """Train if needed, then evaluate every seed not yet in the store; returns the records.
+    Names must be canonical (`training.resolve`); workers 0 means all cores."""
+    if args.seeds < 1 or args.rollouts < 1:
+        raise UserError(f"--seeds and --rollouts must be at least 1 (got {args.seeds}, {args.rollouts}).")
+    args = dataclasses.replace(args, workers=args.workers or os.cpu_count() or 1)
     targs = train_args(args)
     ckpt = os.path.join(targs.run, "checkpoint.pt")
-    T.train(targs)                         # a no-op when the checkpoint is complete
+    training.train(targs)                  # a no-op when the checkpoint is complete
     records = []
     for seed in range(args.seeds):
         scale = args.scale + ("-sample" if args.sample else "")   # sampled latents: a row of their own
@@ -282,8 +284,7 @@ def evaluate(args):
                "commit": commit(), "args": dataclasses.asdict(args), "checkpoint": ckpt,
                "success_rate": float(np.mean([o["success"] for o in outs])), "eta": args.eta,
                "wall_s": round(time.time() - t0, 1), "rollouts": outs}
-        write_json(path, rec)
-        records.append(rec)
+        records.append(write_json(path, rec))
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
           f"({args.seeds} seeds x {args.rollouts} rollouts)")
@@ -294,10 +295,12 @@ def evaluate(args):
 
 # ============================================================================ 5. Sweep and Table I
 def sweep(args):
-    policies = T.POLICIES if args.policies == "all" else [S.canonical(p) for p in args.policies.split(",")]
-    for task in args.tasks.split(","):
+    import tasks
+    policies = subgoals.POLICIES if args.policies == "all" else [subgoals.canonical(p) for p in args.policies.split(",")]
+    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)}
+    for task in [tasks.resolve(t) for t in args.tasks.split(",")]:
         for policy in policies:
-            evaluate(dataclasses.replace(args, task=task, policy=policy, video=0))
+            evaluate(Args(**{**fields, "task": task, "policy": policy, "video": 0}))
 
 
 def mark_extremes(means, stds):
@@ -315,11 +318,11 @@ def mark_extremes(means, stds):
 def table(args):
     cells = load_cells(args.results)
     if not cells:
-        raise D.DataError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
+        raise UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
     groups = {}
     for c in cells:
         groups.setdefault((c["task"], c["obs"], c["scale"]), {}).setdefault(c["policy"], []).append(c)
-    cols = [p for p in T.POLICIES if any(p in g for g in groups.values())]
+    cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
     grid = np.full((len(groups), len(cols)), np.nan)
     for r, ((task, obs, scale), per) in enumerate(sorted(groups.items())):
@@ -350,8 +353,8 @@ def table(args):
 def fluctuation_summary(cells):
     """Mean fluctuating steps per 100 rollout steps, single-subgoal vs dual (PDS) policies."""
     rate = lambda cs: np.mean([r["fluctuations"] / max(r["steps"] - 1, 1) for c in cs for r in c["rollouts"]]) * 100
-    single = [c for c in cells if c["policy"] in S.SINGLE and c["policy"] != "goal"]
-    dual = [c for c in cells if c["policy"] in S.DUAL]
+    single = [c for c in cells if len(subgoals.parts(c["policy"])) == 1]
+    dual = [c for c in cells if len(subgoals.parts(c["policy"])) == 2]
     if not single or not dual:
         return "Fluctuation: needs both single-subgoal and dual (pds-*) results."
     s, d = rate(single), rate(dual)
@@ -362,9 +365,7 @@ def fluctuation_summary(cells):
 
 
 def heatmap(grid, cols, rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = data.pyplot()
     fig, ax = plt.subplots(figsize=(1.1 * len(cols) + 2, 0.5 * len(rows) + 1.5))
     ax.imshow(grid, cmap="viridis", vmin=0, vmax=1, aspect="auto")
     ax.set_xticks(range(len(cols)), cols, rotation=45, ha="right")
@@ -374,8 +375,7 @@ def heatmap(grid, cols, rows, path):
             ax.text(c, r, f"{v:.2f}", ha="center", va="center", color="w" if v < 0.6 else "k", fontsize=8)
     ax.set_title("success rate (Table I layout)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    data.save_figure(fig, path, 120, say=False)
 
 
 # ============================================================================ 6. Videos
@@ -393,14 +393,12 @@ def video_frame(env, obs, agent, t, n_done, size=168):
     from PIL import Image, ImageDraw
     up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
     panels, names = [up(np.ascontiguousarray(obs["agentview_image"][::-1]))], ["observation"]
-    pol = agent.spec["policy"]
-    parts = ["time-1", S.DUAL[pol]] if pol in S.DUAL else [pol]
-    if agent.subgoal is not None and agent.spec["image"]:
+    if agent.subgoal is not None and agent.image:
         panels += [up((sg[::-1] * 255).clip(0, 255).astype(np.uint8)) for sg in agent.subgoal[0].cpu().numpy()]
-        names += [f"{p} subgoal (decoded)" for p in parts]
+        names += [f"{p} subgoal (decoded)" for p in agent.parts]
     elif agent.subgoal is not None and getattr(agent, "render_subgoal", None):
         panels += [up(agent.render_subgoal(sg)) for sg in agent.subgoal[0]]
-        names += [f"{p} subgoal (nearest demo)" for p in parts]
+        names += [f"{p} subgoal (nearest demo)" for p in agent.parts]
     steps = env.plan()
     todo = steps[n_done].text if n_done < len(steps) else "all steps done"
     canvas = Image.new("RGB", (size * len(panels), size + 34), "white")
@@ -416,8 +414,9 @@ class SubgoalRenderer:
     """For state policies: show a predicted state subgoal as its nearest demo frame, rendered."""
 
     def __init__(self, agent, env_cls):
-        demos = D.load_demos(agent.args["dataset"], D.LOW_DIM_KEYS, "train")
-        self.x = torch.as_tensor(np.concatenate([D.obs_vector(d["obs"], agent.stats, D.LOW_DIM_KEYS) for d in demos.values()]))
+        demos = data.load_demos(agent.args.dataset, data.LOW_DIM_KEYS, "train")
+        self.x = torch.as_tensor(np.concatenate([data.obs_vector(d["obs"], agent.stats, data.LOW_DIM_KEYS)
+                                                 for d in demos.values()]))
         self.states = np.concatenate([d["states"] for d in demos.values()])
         self.models = sum([[d["model_file"]] * len(d["actions"]) for d in demos.values()], [])
         self.env, self.model = env_cls(use_camera_obs=True), None
@@ -426,16 +425,16 @@ class SubgoalRenderer:
         k = int(torch.cdist(sg[None].cpu(), self.x).argmin())
         model = self.models[k] if self.models[k] != self.model else None
         self.model = self.models[k]
-        return np.ascontiguousarray(D.reset_to(self.env, self.states[k], model)["agentview_image"][::-1])
+        return np.ascontiguousarray(data.reset_to(self.env, self.states[k], model)["agentview_image"][::-1])
 
 
 def write_videos(args, ckpt):
     import imageio
     import tasks
     Env, Expert = tasks.get(args.task)
-    agent = T.Agent(ckpt, sample=args.sample)
+    agent = training.Agent(ckpt, sample=args.sample)
     env = Env(use_camera_obs=True, horizon=args.horizon or None)
-    if not agent.spec["image"] and agent.models["planner"] is not None:
+    if not agent.image and agent.models["planner"] is not None:
         agent.render_subgoal = SubgoalRenderer(agent, Env)
     out_dir = os.path.join(args.results, "videos")
     os.makedirs(out_dir, exist_ok=True)
@@ -447,23 +446,18 @@ def write_videos(args, ckpt):
         print(f"wrote {path}")
 
 
-def parse(argv=None):
-    p = D.build_parser(Args, __doc__.split("\n")[0], None, None)
-    p.add_argument("command", nargs="?", default="eval", choices=["eval", "sweep", "table"])
-    return Args(**vars(p.parse_args(argv)))
+def scaled(cls, argv):
+    """The starting configuration of `eval` and `sweep`: the --scale named (course if none)."""
+    return at_scale(training.scaled(training.Args, argv).scale, cls) if cls is not Table else None
 
 
 def main(args):
-    if args.command == "table":
+    if isinstance(args, Table):
         return table(args)
-    if args.command == "sweep":
+    if isinstance(args, Sweep):
         return sweep(args)
-    return evaluate(args)
+    return evaluate(training.resolve(args))
 
 
 if __name__ == "__main__":
-    try:
-        main(parse())
-    except (D.DataError, KeyError, T.TrainingError) as e:
-        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
-        sys.exit(2)
+    data.cli(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)

@@ -32,22 +32,23 @@ import dataclasses
 import importlib
 import json
 import os
-import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-D = importlib.import_module("01_data")
-S = importlib.import_module("02_subgoals")
-T = importlib.import_module("05_train")
-E = importlib.import_module("06_eval")
+data = importlib.import_module("01_data")
+subgoals = importlib.import_module("02_subgoals")
+training = importlib.import_module("05_train")
+evaluation = importlib.import_module("06_eval")
+UserError = data.UserError
+COURSE = training.at_scale("course")      # the study's networks: 05's course scale
 
 
 @dataclass
 class Args:
-    command: str = "study"
-    """study | table | figure"""
+    """`study` (the default): Table II in simulation, every missing cell trained and tried.
+    `table` rebuilds it from the records; `figure` draws Fig. 5(d, e)."""
     obs: str = "state"
     """state | image"""
     tasks: str = "push1,push2"
@@ -76,6 +77,12 @@ class Args:
     """folder of the trial records, Table II and the figure"""
     device: str = "cpu"
     """cpu | cuda (training; rollouts run on the CPU workers)"""
+    subgoals: training.SubgoalArgs = field(default_factory=lambda: COURSE.subgoals)
+    """02_subgoals.Args"""
+    planner: training.PlannerArgs = field(default_factory=lambda: COURSE.planner)
+    """03_cvae.Args (05's course scale)"""
+    policy_net: training.PolicyArgs = field(default_factory=lambda: COURSE.policy_net)
+    """04_policy.Args (05's course scale)"""
 
 
 # ============================================================================ 1. Budget and the paper's table
@@ -93,19 +100,20 @@ NAMES = {"goal": "Goal-Cond.", "time-1": "Time-I", "time-2": "Time-II", "visual-
 
 
 def resolve(args):
+    """Names made canonical and checked, once, where they come in from a user."""
     import tasks
     if args.obs not in ("state", "image"):
-        raise KeyError(f"unknown observation modality {args.obs!r}; choose state or image")
+        raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
     task_list = [tasks.resolve(t) for t in args.tasks.split(",")]
     for t in task_list + [tasks.resolve(args.figure_task)]:
-        if not t.startswith("push"):
-            raise KeyError(f"{t} is not a pushing task; the study runs push1 and push2 (06_eval.py runs the others).")
-    policies = T.POLICIES if args.policies == "all" else [S.canonical(p) for p in args.policies.split(",")]
+        if t not in TASKS:
+            raise UserError(f"{t} is not a pushing task; the study runs {' and '.join(TASKS)} (06_eval.py runs the others).")
+    policies = subgoals.POLICIES if args.policies == "all" else [subgoals.canonical(p) for p in args.policies.split(",")]
     if args.demos < 2 or args.trials < 1:
-        raise KeyError(f"--demos must be >= 2 and --trials >= 1 (got {args.demos}, {args.trials}).")
+        raise UserError(f"--demos must be >= 2 and --trials >= 1 (got {args.demos}, {args.trials}).")
     return dataclasses.replace(args, tasks=",".join(task_list), policies=",".join(policies),
                                figure_task=tasks.resolve(args.figure_task),
-                               figure_policy=S.canonical(args.figure_policy),
+                               figure_policy=subgoals.canonical(args.figure_policy),
                                workers=args.workers or os.cpu_count() or 1)
 
 
@@ -120,47 +128,48 @@ def dataset(args, task, obs):
     no validation split."""
     path = os.path.join(args.data, f"{task}{'_image' if obs == 'image' else ''}.hdf5")
     if not os.path.exists(path):
-        D.collect(D.Args(task=task, n=args.demos, images=obs == "image", workers=args.workers,
-                         seed=args.seed, valid_frac=0.0, out=path))
-    with D.open_dataset(path) as f:
-        n = len(D.masks(f)["train"])
+        data.collect(data.Args(task=task, n=args.demos, images=obs == "image", workers=args.workers,
+                               seed=args.seed, valid_frac=0.0, out=path))
+    with data.open_dataset(path) as f:
+        n = len(data.masks(f)["train"])
     if n != args.demos:
-        raise D.DataError(f"{path} holds {n} training demos, not --demos {args.demos}; "
+        raise UserError(f"{path} holds {n} training demos, not --demos {args.demos}; "
                           f"move it away (or pass --demos {n}) and rerun.")
     return path
 
 
 def train_one(args, task, obs, policy):
     """Train (or finish, or reuse) one policy's run; returns its checkpoint path."""
-    targs = T.Args(task=task, obs=obs, policy=policy, scale="course", steps=steps(args, obs), demos=args.demos,
-                   dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs, policy),
-                   resume=True, workers=args.workers, seed=args.seed, device=args.device)
-    return T.train(targs)
+    targs = training.at_scale("course", task=task, obs=obs, policy=policy, steps=steps(args, obs), demos=args.demos,
+                              dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs, policy),
+                              resume=True, workers=args.workers, seed=args.seed, device=args.device,
+                              subgoals=args.subgoals, planner=args.planner, policy_net=args.policy_net)
+    return training.train(targs)
 
 
 def trials(args, task, obs, policy):
     """The policy's 20 seeded trials on a task: trained first if needed, cached as one
     06_eval-style record (results/pushing/cells/...) tagged with the training steps."""
-    path = E.cell_path(args.results, task, obs, policy, args.seed, "pushing")
+    path = evaluation.cell_path(args.results, task, obs, policy, args.seed, "pushing")
     if os.path.exists(path):
         with open(path) as f:
             rec = json.load(f)
         if rec["train_steps"] == steps(args, obs) and len(rec["rollouts"]) == args.trials:
             return rec
     ckpt = train_one(args, task, obs, policy)
-    trained = T.load_checkpoint(ckpt)["step"]
+    trained = training.load_checkpoint(ckpt)["step"]
     if trained != steps(args, obs):   # a longer run is kept; a shorter one resumed
-        raise T.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
+        raise training.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
                               f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
     t0 = time.time()
-    outs = E.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
+    outs = evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
                           f"trials {policy} {task}")
     rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing",
-           "train_steps": steps(args, obs), "demos": args.demos, "commit": E.commit(), "args": dataclasses.asdict(args),
+           "train_steps": steps(args, obs), "demos": args.demos, "commit": evaluation.commit(), "args": dataclasses.asdict(args),
            "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
            "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
            "rollouts": outs}
-    E.write_json(path, rec)
+    rec = evaluation.write_json(path, rec)
     print(f"{policy:>10}  {task}  {obs}  {rec['successes']}/{args.trials}")
     return rec
 
@@ -179,10 +188,10 @@ def study(args):
 def table(args):
     """Table II's layout from the cached records of this budget: one row per policy, `k/20`
     per task, the paper's real-robot numbers beside."""
-    records = [r for r in E.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"
+    records = [r for r in evaluation.load_cells(args.results) if r["obs"] == args.obs and r.get("scale") == "pushing"
                and r["train_steps"] == steps(args, args.obs)]
     if not records:
-        raise D.DataError(f"no pushing results in {args.results}/cells for --obs {args.obs} at "
+        raise UserError(f"no pushing results in {args.results}/cells for --obs {args.obs} at "
                           f"{steps(args, args.obs)} training steps; "
                           f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
     task_list = sorted({r["task"] for r in records})
@@ -192,7 +201,7 @@ def table(args):
              f"{records[0]['train_steps']} training steps per policy)", "",
              f"| Policy | {head} | " + " | ".join(f"{TASKS[t][0]} (paper, real)" for t in task_list) + " |",
              "|---|" + "---|" * (2 * len(task_list))]
-    for p in T.POLICIES:
+    for p in subgoals.POLICIES:
         if not any((p, t) in got for t in task_list):
             continue
         ours = [f"{got[p, t]['successes']}/{len(got[p, t]['rollouts'])}" if (p, t) in got else "-" for t in task_list]
@@ -212,10 +221,8 @@ def table(args):
 
 
 def bars(got, task_list, path, obs):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    pols = [p for p in T.POLICIES if any((p, t) in got for t in task_list)]
+    plt = data.pyplot()
+    pols = [p for p in subgoals.POLICIES if any((p, t) in got for t in task_list)]
     fig, axes = plt.subplots(1, len(task_list), figsize=(5.5 * len(task_list), 3.4), squeeze=False)
     x = np.arange(len(pols))
     for ax, t in zip(axes[0], task_list):
@@ -228,8 +235,7 @@ def bars(got, task_list, path, obs):
         ax.set_title(": ".join(TASKS[t]))
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    data.save_figure(fig, path, 120, say=False)
 
 
 # ============================================================================ 4. Fig. 5(d, e)
@@ -237,61 +243,56 @@ def figure(args, columns=4):
     """From trial 0's initial state, follow the expert's run; at `columns` states along it
     show the real frame (top), the planner's decoded subgoal image(s) there (middle), and the
     expert's real frame nearest to the (first) decoded subgoal, with its time (bottom)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = data.pyplot()
     import tasks
     task, policy = args.figure_task, args.figure_policy
-    if policy == "goal":
-        raise KeyError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")
+    if not subgoals.parts(policy):
+        raise UserError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")
     ckpt = train_one(args, task, "image", policy)
     Env, Expert = tasks.get(task)
     env = Env(use_camera_obs=True)
-    run, _ = E.expert_run(env, Expert, args.seed, 0, keep=True)
-    agent = T.Agent(ckpt)
+    run, _ = evaluation.expert_run(env, Expert, args.seed, 0, keep=True)
+    agent = training.Agent(ckpt)
     agent.reset(run[-1])
     real = np.stack([o["agentview_image"] for o in run]).astype(np.float32) / 255   # (N, 84, 84, 3)
     at = np.linspace(0, len(run) - 1, columns + 1)[:-1].astype(int)
-    n_sub = agent.spec["n_sub"]
+    n_sub = len(agent.parts)
     fig, axes = plt.subplots(2 + n_sub, columns, figsize=(2.2 * columns, 2.3 * (2 + n_sub)), squeeze=False)
-    parts = ["time-1", S.DUAL[policy]] if policy in S.DUAL else [policy]
     show = lambda ax, im, title: (ax.imshow(np.clip(im[::-1], 0, 1)), ax.set_title(title, fontsize=8), ax.axis("off"))
     for c, t in enumerate(at):
         agent.act(run[t])                                         # plans l_t, decodes g(s_t)
         sub = agent.subgoal[0].cpu().numpy()                      # (n_sub, 84, 84, 3) in [0, 1]
         show(axes[0, c], real[t], f"real frame, t={t}")
         for k in range(n_sub):
-            show(axes[1 + k, c], sub[k], f"predicted {parts[k]} subgoal")
+            show(axes[1 + k, c], sub[k], f"predicted {agent.parts[k]} subgoal")
         near = int(((real - sub[0]) ** 2).mean((1, 2, 3)).argmin())
         show(axes[1 + n_sub, c], real[near], f"nearest real frame, t={near}")
     fig.suptitle(f"{task}, {policy} (image): decoded subgoals from trial 0's run (Fig. 5(d, e))", fontsize=10)
     fig.tight_layout()
     os.makedirs(args.results, exist_ok=True)
     path = os.path.join(args.results, f"fig5_{task}_{policy}.png")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    print(f"wrote {path}")
+    data.save_figure(fig, path, 120)
     return path
 
 
-def parse(argv=None):
-    p = D.build_parser(Args, __doc__.split("\n")[0], None, None)
-    p.add_argument("command", nargs="?", default="study", choices=["study", "table", "figure"])
-    return Args(**vars(p.parse_args(argv)))
+@dataclass
+class Table(Args):
+    """`table`: Table II from the cached records of this budget (nothing is trained or tried)."""
+
+
+@dataclass
+class Figure(Args):
+    """`figure`: Fig. 5(d, e), the decoded subgoal images of an image-based planner (trains its run if needed)."""
 
 
 def main(args):
     args = resolve(args)
-    if args.command == "table":
+    if isinstance(args, Table):
         return table(args)
-    if args.command == "figure":
+    if isinstance(args, Figure):
         return figure(args)
     return study(args)
 
 
 if __name__ == "__main__":
-    try:
-        main(parse())
-    except (D.DataError, KeyError, T.TrainingError) as e:
-        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
-        sys.exit(2)
+    data.cli(main, {"study": Args, "table": Table, "figure": Figure}, default="study")

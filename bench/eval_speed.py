@@ -72,7 +72,7 @@ def main():
         T = importlib.import_module("05_train")
         tmp = tempfile.mkdtemp()
         data = "data/coffee.hdf5" if os.path.exists("data/coffee.hdf5") else os.path.join(tmp, "coffee.hdf5")
-        T.train(T.Args(task=a.task, policy="pds-l1", run=tmp, steps=1, demos=4, dataset=data))
+        T.train(T.at_scale("course", task=a.task, policy="pds-l1", run=tmp, steps=1, demos=4, dataset=data))
         a.checkpoint = os.path.join(tmp, "checkpoint.pt")
     best = {"random": 0.0, "agent": 0.0}
     with mp.get_context("spawn").Pool(a.workers) as pool:

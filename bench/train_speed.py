@@ -37,9 +37,9 @@ def timed(fn, steps):
     return steps / (time.perf_counter() - t0)
 
 
-def bare_loop(in_dim, act_dim=7, hidden=400, modes=5, B=100, L=10):
-    """The reference: no project code at all."""
-    lstm = torch.nn.LSTM(in_dim, hidden, 2, batch_first=True)
+def bare_loop(in_dim, hidden, layers, modes, B, L, act_dim=7):
+    """The reference: no project code at all (sizes from the configuration)."""
+    lstm = torch.nn.LSTM(in_dim, hidden, layers, batch_first=True)
     head = torch.nn.Linear(hidden, modes * (1 + 2 * act_dim))
     opt = torch.optim.Adam(list(lstm.parameters()) + list(head.parameters()), lr=1e-4)
     x, a = torch.randn(B, L, in_dim), torch.rand(B, L, act_dim) * 2 - 1
@@ -58,21 +58,21 @@ def bare_loop(in_dim, act_dim=7, hidden=400, modes=5, B=100, L=10):
 
 
 def project_steps(dataset, policy):
-    args = T.resolve(T.Args(task="coffee", policy=policy, scale="paper", dataset=dataset))
+    args = T.at_scale("paper", task="coffee", policy=policy, dataset=dataset)
     data, stats = T.load_arrays(args)
-    spec = T.model_spec(args, data, stats)
-    models = T.build_models(spec)
-    opt = torch.optim.Adam(T.trainable(models), lr=1e-4)
+    dims = T.data_dims(data)
+    models = T.build_models(args, dims)
+    opt = torch.optim.Adam(T.trainable(models), lr=args.lr)
     rng = np.random.default_rng(0)
-    starts = lambda: rng.integers(len(data["seq"]), size=spec["batch"])
+    starts = lambda: rng.integers(len(data["seq"]), size=args.batch)
     fixed = T.make_batch(data, starts(), False, "cpu")
 
     def train_step():
-        loss, _, _ = T.joint_loss(models, fixed, 1.0, args, spec)
+        loss, _, _ = T.joint_loss(models, fixed, args.planner.beta, args)
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return train_step, (lambda: T.make_batch(data, starts(), False, "cpu")), spec
+    return train_step, (lambda: T.make_batch(data, starts(), False, "cpu")), args, dims
 
 
 def main():
@@ -86,18 +86,19 @@ def main():
         a.dataset = os.path.join(tmp, "coffee.hdf5")
         D.collect(D.Args(task="coffee", n=4, workers=2, out=a.dataset))
     S = importlib.import_module("02_subgoals")
-    S.label(a.dataset, S.Args(dataset=a.dataset))
-    policy_step, batch_step, spec = project_steps(a.dataset, "goal")
-    full_step, _, _ = project_steps(a.dataset, "pds-l1")
-    bare = bare_loop(2 * spec["obs_dim"], hidden=spec["hidden"])
-    B = spec["batch"]
+    S.label(a.dataset, S.Args())
+    policy_step, batch_step, cfg, dims = project_steps(a.dataset, "goal")
+    full_step, _, _, _ = project_steps(a.dataset, "pds-l1")
+    net = cfg.policy_net
+    B = cfg.batch
+    bare = bare_loop(2 * dims["obs_dim"], net.hidden, net.layers, net.modes, B, net.seq_len)
     best = {"policy": 0.0, "bare": 0.0, "batch": 0.0, "full": 0.0}
     for _ in range(a.rounds):
         best["bare"] = max(best["bare"], B * timed(bare, a.steps))
         best["policy"] = max(best["policy"], B * timed(policy_step, a.steps))
         best["batch"] = max(best["batch"], B * timed(batch_step, 20 * a.steps))
         best["full"] = max(best["full"], B * timed(full_step, a.steps))
-    print(f"sizes: LSTM {spec['layers']}x{spec['hidden']}, seq 10, batch {B}, state obs ({spec['obs_dim']} dims), "
+    print(f"sizes: LSTM {net.layers}x{net.hidden}, seq {net.seq_len}, batch {B}, state obs ({dims['obs_dim']} dims), "
           f"torch threads {torch.get_num_threads()}")
     for k, v in best.items():
         print(f"  {k:8s} {v:10.0f} samples/s")

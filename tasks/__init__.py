@@ -1,9 +1,47 @@
 """The task registry: command-line name -> (env class, scripted expert class).
 
-Names as in DESIGN.md section 1b. `make(name, **kw)` builds an env; `get(name)` gives
-both classes. Importing this package imports robosuite but creates nothing.
+Names as in docs/names.md. `make(name, **kw)` builds an env; `get(name)` gives both
+classes. Importing this package creates nothing and does not yet import robosuite; it
+defines `UserError`, the one exception for a user's bad input, and keeps robosuite's
+start-up chatter off the console (see `quiet_robosuite`).
 """
 import importlib
+import logging
+import os
+import tempfile
+
+
+class UserError(Exception):
+    """Bad input from a user (unknown name, missing or malformed file, wrong shape): the
+    message says what was wrong and what to do. Scripts print it as one line and exit 2;
+    every other exception is a bug and keeps its traceback."""
+
+
+ROBOSUITE_LOG = os.path.join(tempfile.gettempdir(), "pds_robosuite.log")
+
+
+class _RobosuiteToFile(logging.Filter):
+    """robosuite logs warnings at import (no private macro file, no robosuite_models, no mink)
+    and an INFO line per env; every spawned worker repeats them. Below ERROR they go to
+    ROBOSUITE_LOG instead of the console, unless PDS_VERBOSE=1 (the scripts' --verbose)."""
+
+    def filter(self, record):
+        if record.levelno >= logging.ERROR or os.environ.get("PDS_VERBOSE") == "1":
+            return True
+        with open(ROBOSUITE_LOG, "a") as f:
+            f.write(f"[{os.getpid()}] {record.levelname} {record.getMessage()}\n")
+        return False
+
+
+def quiet_robosuite():
+    """Install the filter on robosuite's logger; it must run before robosuite is imported,
+    which is why this package (imported before any task module) does it."""
+    logger = logging.getLogger("robosuite_logs")   # robosuite.utils.log_utils' logger name
+    if not any(isinstance(f, _RobosuiteToFile) for f in logger.filters):
+        logger.addFilter(_RobosuiteToFile())
+
+
+quiet_robosuite()
 
 # name -> (module, env class, expert class)
 _REGISTRY = {
@@ -33,7 +71,7 @@ def resolve(name):
     for key in _REGISTRY:
         if _squash(key) == _squash(name):
             return key
-    raise KeyError(f"unknown task {name!r}; choose one of: {', '.join(_REGISTRY)}")
+    raise UserError(f"unknown task {name!r}; choose one of: {', '.join(_REGISTRY)}.")
 
 
 def get(name):

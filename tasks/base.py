@@ -3,7 +3,7 @@ language plan, fast rendering, and the scripted-expert motion primitives.
 
 MimicGen's own environments (Mandlekar et al. 2023) need robosuite 1.4; these are built
 on robosuite 1.5 from primitive geometry, with MJCF written here. A task file
-(`coffee.py`, ...) subclasses `TableTask` and gives four things, as DESIGN.md section 3
+(`coffee.py`, ...) subclasses `TableTask` and gives four things, as docs/tasks.md
 asks: the objects (`_build_objects`), the reset distribution (`_place_objects`), the
 success test (`_check_success`) and the language plan (`plan`), plus an `Expert`.
 
@@ -129,7 +129,7 @@ class TableTask(ManipulationEnv):
     """A Panda at a 0.8 x 0.8 table; subclasses add objects, plan, success and expert."""
 
     name = "Task_D0"    # MimicGen's env name (data.attrs env_args)
-    key = "task"        # our command-line name (DESIGN.md 1b)
+    key = "task"        # our command-line name (docs/names.md)
     horizon_default = 400
     tracked = ()        # body names (after prefixing) listed in the `object` vector
     tracked_joints = ()  # joint names whose qpos is appended to the `object` vector
@@ -183,7 +183,7 @@ class TableTask(ManipulationEnv):
     def _reset_internal(self):
         if self.has_offscreen_renderer and self.sim._render_context_offscreen is None:
             if self.fast_render:
-                # DESIGN.md 7 fast frames: no multisampling in the offscreen buffer
+                # docs/environment.md, fast frames: no multisampling in the offscreen buffer
                 self.sim.model._model.vis.quality.offsamples = 0
             OwnGLContext(self.sim, device_id=self.render_gpu_device_id)  # robosuite then reuses it
         super()._reset_internal()
@@ -193,7 +193,7 @@ class TableTask(ManipulationEnv):
         self._reset_task_state()
         ctx = self.sim._render_context_offscreen
         if ctx is not None and self.fast_render:
-            # DESIGN.md 7: shadows and reflections off, about 2x faster 84x84 frames on llvmpipe
+            # docs/environment.md: shadows and reflections off, about 2x faster 84x84 frames on llvmpipe
             # (with multisampling off, about 3x)
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
@@ -365,9 +365,9 @@ def rotz(a):
 class Expert:
     """A scripted demonstrator: waypoints with feedback on the true sim state, plus noise.
 
-    MimicGen-like suboptimality (DESIGN.md section 2): Gaussian action noise on the arm
+    MimicGen-like suboptimality (docs/tasks.md): Gaussian action noise on the arm
     dimensions (MimicGen's default 0.05), a per-episode speed factor, and small rotation
-    jitter so every action dimension varies in the data (DESIGN.md section 7).
+    jitter so every action dimension varies in the data (docs/environment.md).
     A task's expert writes `script()` as a generator that yields actions.
     """
 

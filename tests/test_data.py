@@ -96,7 +96,7 @@ def test_real_mimicgen_core_layout_loads(D, tmp_path):
     with D.open_dataset(path) as f:
         m = D.masks(f)
     assert m == {"train": ["demo_0", "demo_1"], "valid": ["demo_2"]}
-    seq = D.SequenceDataset(D.load_demos(path, D.LOW_DIM_KEYS, "train"), D.LOW_DIM_KEYS)
+    seq = D.SequenceDataset(D.load_demos(path, D.LOW_DIM_KEYS, "train"), D.LOW_DIM_KEYS, 10)
     assert len(seq) == 6 + 4 and seq.batch([0, 9])["object"].shape == (2, 10, 57)
 
 
@@ -155,22 +155,22 @@ def run_cli(*args):
 
 
 def test_errors_are_one_clear_sentence(D, tmp_path):
-    with pytest.raises(D.DataError, match="collect"):
+    with pytest.raises(D.UserError, match="collect"):
         D.open_dataset(str(tmp_path / "missing.hdf5"))
     bad = str(tmp_path / "bad.hdf5")
     with h5py.File(bad, "w") as f:
         f["something"] = np.zeros(3)
-    with pytest.raises(D.DataError, match="no 'data' group"):
+    with pytest.raises(D.UserError, match="no 'data' group"):
         D.open_dataset(bad)
     with h5py.File(bad, "w") as f:
         f.create_group("data").attrs["env_args"] = "{}"
         f["data/demo_0/actions"] = np.zeros((4, 6))
         f["data/demo_0/states"] = np.zeros((4, 3))
         f["data/demo_0/obs/object"] = np.zeros((4, 3))
-    with pytest.raises(D.DataError, match=r"expected \(T, 7\)"):
+    with pytest.raises(D.UserError, match=r"expected \(T, 7\)"):
         D.open_dataset(bad)
     import tasks
-    with pytest.raises(KeyError, match="choose one of: coffee"):
+    with pytest.raises(D.UserError, match="choose one of: coffee"):
         tasks.get("espresso")
     r = run_cli("info", str(tmp_path / "missing.hdf5"))
     assert r.returncode == 2 and "no dataset at" in r.stderr and "Traceback" not in r.stderr

@@ -20,7 +20,7 @@ def tiny_run(coffee_file, tmp_path_factory):
     """A 20-step pds-l1 checkpoint on the two-demo Coffee file (it acts badly, but it acts)."""
     path, _ = coffee_file
     run = str(tmp_path_factory.mktemp("run"))
-    T.train(T.Args(task="coffee", policy="pds-l1", dataset=path, run=run, steps=20, log_every=10))
+    T.train(T.at_scale("course", task="coffee", policy="pds-l1", dataset=path, run=run, steps=20, log_every=10))
     return os.path.join(run, "checkpoint.pt")
 
 
@@ -62,7 +62,8 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     os.makedirs("runs/coffee/state/pds-l1")
     os.symlink(tiny_run, "runs/coffee/state/pds-l1/checkpoint.pt")
-    args = E.Args(policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30, results=str(tmp_path / "res"))
+    args = E.at_scale("course", policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30,
+                      results=str(tmp_path / "res"))
     done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course",
             "rollouts": [{"i": 0, "success": 1, "steps": 5, "fluctuations": 0, "progress": []}]}
     E.write_json(E.cell_path(args.results, "coffee", "state", "pds-l1", 0, "course"), done)
@@ -76,8 +77,8 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
     assert calls == [[(1, 0)]] and again == recs                         # nothing redone at all
     with open(E.cell_path(args.results, "coffee", "state", "pds-l1", 1, "course")) as f:
         rec = json.load(f)
-    assert rec["commit"] and rec["args"]["rollouts"] == 1
-    text = E.table(args)
+    assert rec["commit"] and rec["args"]["rollouts"] == 1 and rec["args"]["planner"]["modes"] == 10
+    text = E.table(E.Table(results=args.results))
     assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
 
 
@@ -87,12 +88,12 @@ def test_clear_errors(tmp_path):
     with pytest.raises(Exception, match="no checkpoint at"):
         T.Agent(str(tmp_path / "missing.pt"))
     with pytest.raises(Exception, match="no results"):
-        E.table(E.Args(results=str(tmp_path / "empty")))
+        E.table(E.Table(results=str(tmp_path / "empty")))
 
 
 def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
     import imageio
-    E.write_videos(E.Args(policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
+    E.write_videos(E.at_scale("course", policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
     (path,) = [os.path.join(tmp_path, "videos", f) for f in os.listdir(tmp_path / "videos")]
     frames = [f for f in imageio.get_reader(path)]   # (list() trips on the reader's length hint)
     assert path.endswith(".mp4") and len(frames) == 6

@@ -47,10 +47,10 @@ def test_gmm_kl_single_sample_matches_torch_distributions():
 
 def test_policy_gmm_log_likelihood_matches_torch_distributions():
     torch.manual_seed(0)
-    head = P.GMMHead(16, act_dim=7, modes=5)
+    head = P.GMMHead(16, act_dim=7, modes=5, min_std=1e-4)
     h, a = torch.randn(4, 3, 16), torch.rand(4, 3, 7) * 2 - 1
     logits, mu, std = head(h)
-    assert torch.all(mu.abs() < 1) and torch.all(std >= P.MIN_STD)
+    assert torch.all(mu.abs() < 1) and torch.all(std >= 1e-4)
     ref = mixture(logits, mu, std).log_prob(a)
     torch.testing.assert_close(P.gmm_log_prob(a, logits, mu, std), ref, rtol=1e-6, atol=1e-6)
 
@@ -64,7 +64,7 @@ def test_cyclical_beta_formula():
 
 def test_planner_dual_latent_and_prior_mode():
     torch.manual_seed(0)
-    net = C.Planner(obs_dim=6, n_sub=2, latent=8, modes=3, hidden=(16, 16))
+    net = C.Planner(obs_dim=6, n_sub=2, cfg=C.Args(latent=8, modes=3, hidden=(16, 16)))
     s, g, sub = torch.randn(5, 6), torch.randn(5, 6), torch.randn(5, 2, 6)
     l, loss, info, recon = net(s, g, sub, beta=0.5)
     assert l.shape == (5, 8) and recon.shape == (5, 2, 6)                    # one latent, both subgoals
@@ -80,16 +80,15 @@ def test_planner_dual_latent_and_prior_mode():
 def test_image_modality_joint_loss_has_every_term():
     torch.manual_seed(0)
     B, L = 2, 3
-    spec = {"policy": "pds-l1", "image": True, "obs_dim": 20, "proprio_dim": 9, "n_sub": 2, "latent": 8,
-            "modes": 3, "planner_hidden": [16], "hidden": 16, "layers": 1, "gmm_modes": 2, "seq_len": 10,
-            "sigma": 0.1, "batch": B}
-    models = T.build_models(spec)
+    args = T.override(T.Args(policy="pds-l1", obs="image"), {
+        "planner": {"latent": 8, "modes": 3, "hidden": (16,), "gan_weight": 0.1},
+        "policy_net": {"image_hidden": 16, "layers": 1, "modes": 2}})
+    models = T.build_models(args, {"obs_dim": 20, "proprio_dim": 9})
     frames = lambda *shape: torch.randint(0, 256, (*shape, 84, 84, 3), dtype=torch.uint8)
     batch = {"s": frames(B, L), "g": frames(B, L), "sub": frames(B, L, 2), "actions": torch.rand(B, L, 7) * 2 - 1,
              "pad_mask": torch.ones(B, L, dtype=torch.bool), "vip": frames(4, B),
              "obs": {"proprio": torch.randn(B, L, 9), "agentview_image": frames(B, L), "robot0_eye_in_hand_image": frames(B, L)}}
-    args = T.Args(policy="pds-l1", obs="image", gan_weight=0.1)
-    loss, terms, d_loss = T.joint_loss(models, batch, 1.0, args, spec)
+    loss, terms, d_loss = T.joint_loss(models, batch, 1.0, args)
     assert set(terms) == {"recon", "kl", "gan", "vip", "policy_nll"}
     loss.backward()
     d_loss.backward()
@@ -166,7 +165,7 @@ def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     assert r.returncode == 2 and "unknown subgoal definition 'time-3'" in r.stderr
     with pytest.raises(Exception, match="no checkpoint at"):
         T.Agent(str(tmp_path / "nothing.pt"))
-    assert dataclasses.replace(T.resolve(T.Args(policy="PDS-l1")), steps=1).policy == "pds-l1"
+    assert T.resolve(T.Args(policy="PDS-l1", task="Coffee_D0")) == T.Args(policy="pds-l1", task="coffee")
 
 
 def test_image_run_starts_from_the_vip_encoder_and_acts(D, tmp_path):
@@ -186,19 +185,20 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(D, tmp_path):
                     "signals": {"a": (np.arange(L) >= 10).astype(int)}, "plan": [["a", "do a"]], "success": True})
     path = str(tmp_path / "img.hdf5")
     D.write_dataset(path, eps, {"env_name": "Coffee_D0"}, valid_frac=0.5)
-    S.label(path, S.Args(dataset=path, vip_steps=3))
+    S.label(path, S.Args(vip_steps=3))
     vip = torch.load(S.vip_weights_path(path), weights_only=True)
     run = str(tmp_path / "run")
-    T.train(T.Args(task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2, log_every=1))
+    T.train(T.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2,
+                       log_every=1, subgoals={"vip_steps": 3}))
     w0 = vip["net.0.weight"]
     first = lambda r: torch.load(os.path.join(r, "checkpoint.pt"), weights_only=True)["models"]["planner"]["encoder.net.0.weight"]
     assert (first(run) - w0).abs().max() < 0.01                          # two Adam steps away from VIP's
-    fresh = importlib.import_module("03_cvae").Planner(10, 1, image=True).encoder.net[0].weight
+    fresh = C.Planner(10, 1, C.Args(), image=True, embed_dim=32).encoder.net[0].weight
     assert (fresh - w0).abs().max() > 0.05                               # ... not from a fresh init
     # --resume on a run that has no checkpoint yet (how 06 and 07 make runs) starts from VIP too
     run_r = str(tmp_path / "run_resume")
-    T.train(T.Args(task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2, log_every=1,
-                   resume=True))
+    T.train(T.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2,
+                       log_every=1, resume=True, subgoals={"vip_steps": 3}))
     torch.testing.assert_close(first(run_r), first(run))
     ag = T.Agent(os.path.join(run, "checkpoint.pt"))
     o = {k: v[3] for k, v in eps[0]["obs"].items()}
@@ -221,7 +221,7 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
     torch.testing.assert_close(state[0], h_ref.detach(), rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(state[1], c_ref.detach(), rtol=1e-5, atol=1e-6)
     # act() over 12 steps: the LSTM restarts at step 10, so step 11 sees only steps 10-11
-    pol = P.Policy(obs_dim=4, cond_dim=2, hidden=8, layers=2, modes=3, seq_len=10)
+    pol = P.Policy(obs_dim=4, cond_dim=2, cfg=P.Args(hidden=8, layers=2, modes=3, seq_len=10))
     obs, cond = torch.randn(12, 4), torch.randn(12, 2)
     for t in range(12):
         a = pol.act(obs[t], cond[t])
@@ -232,7 +232,7 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
 def test_planner_and_policy_chapters_run_standalone(coffee_file):
     S = importlib.import_module("02_subgoals")
     path, _ = coffee_file
-    S.label(path, S.Args(dataset=path))
+    S.label(path, S.Args())
     r = subprocess.run([sys.executable, "03_cvae.py", path, "--steps", "5", "--batch", "32"], cwd=ROOT,
                        capture_output=True, text=True)
     assert r.returncode == 0 and "subgoal MSE" in r.stdout, r.stderr[-1500:]

@@ -49,7 +49,7 @@ def test_rerun_does_nothing_and_the_table_command_reads_the_cache(tiny, monkeypa
     monkeypatch.setattr(T, "train", boom)
     monkeypatch.setattr(E, "run_rollouts", boom)
     assert P7.main(args) == text
-    assert P7.main(dataclasses.replace(args, command="table")) == text
+    assert P7.main(P7.Table(**vars(args))) == text
 
 
 def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
@@ -67,22 +67,23 @@ def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
 def test_figure_shows_decoded_subgoals_beside_real_frames(tiny):
     args, _ = tiny
     data = P7.dataset(P7.resolve(args), "push1", "image")                     # 2 demos with frames
-    S.label(data, S.Args(dataset=data, vip_steps=20))                          # a short VIP embedder: fast
-    path = P7.main(dataclasses.replace(args, command="figure", figure_policy="pds-l1", steps=2))
+    short = S.Args(vip_steps=20)                                               # a short VIP embedder: fast
+    S.label(data, short)
+    path = P7.main(P7.Figure(**{**vars(args), "figure_policy": "pds-l1", "steps": 2, "subgoals": short}))
     import matplotlib.image
     im = matplotlib.image.imread(path)
     assert im.shape[0] > 500 and im.shape[1] > 500                             # 4 rows (dual) x 4 columns
     ck = T.load_checkpoint(os.path.join(args.runs, "push1", "image", "pds-l1", "checkpoint.pt"))
-    assert ck["spec"]["image"] and ck["spec"]["n_sub"] == 2
+    assert ck["args"]["obs"] == "image" and ck["args"]["policy"] == "pds-l1"
 
 
 def test_errors_say_what_to_do(tiny):
     args, _ = tiny
-    with pytest.raises(KeyError, match="not a pushing task"):
+    with pytest.raises(P7.UserError, match="not a pushing task"):
         P7.resolve(dataclasses.replace(args, tasks="coffee"))
-    with pytest.raises(KeyError, match="unknown subgoal definition"):
+    with pytest.raises(P7.UserError, match="unknown subgoal definition"):
         P7.resolve(dataclasses.replace(args, policies="goal,visual-9"))
-    with pytest.raises(KeyError, match="figure-policy"):
+    with pytest.raises(P7.UserError, match="figure-policy"):
         P7.figure(P7.resolve(dataclasses.replace(args, figure_policy="goal")))
     with pytest.raises(Exception, match="holds 2 training demos"):
         P7.dataset(P7.resolve(dataclasses.replace(args, demos=3)), "push1", "state")
@@ -101,7 +102,7 @@ def test_a_run_longer_than_asked_is_an_error_not_a_silent_mismatch(tiny):
 def test_table_columns_from_hand_written_records(tmp_path):
     """Both tasks: each cell is k/n of its record, the paper columns are Table II's (Task 2
     included), a policy missing on one task shows '-', and the expert row counts its goals."""
-    args = P7.Args(command="table", results=str(tmp_path))
+    args = P7.Table(results=str(tmp_path))
     outcomes = {("push1", "goal"): [1, 0, 1], ("push2", "goal"): [0, 0, 1], ("push2", "pds-l1"): [1, 1, 0]}
     for (task, policy), succ in outcomes.items():
         rolls = [{"i": i, "success": s, "expert_success": int(task == "push1" or i > 0)} for i, s in enumerate(succ)]

@@ -25,7 +25,7 @@ def test_goal_and_time_definitions_by_hand():
 
 def test_every_definition_points_forward():
     T = 37
-    for idx in (S.goal(T), S.time_1(T), S.time_2(T), S.from_boundaries(T, [3, 20])):
+    for idx in (S.goal(T), S.time_1(T, 10), S.time_2(T, 8), S.from_boundaries(T, [3, 20])):
         assert idx[-1] == T - 1 and np.all(idx[:-1] > np.arange(T - 1))
 
 
@@ -52,15 +52,15 @@ def test_uvd_finds_known_turning_points():
     # is e = 1. Distance to the goal peaks where the last approach starts (79); from there
     # the distance to e(79) = 0 peaks where the second segment starts (39).
     e = np.concatenate([np.linspace(0, 1, 40), np.linspace(1, 0, 41)[1:], np.linspace(0, 1, 41)[1:]])[:, None]
-    pts = S.uvd(e)
+    pts = S.uvd(e, 0.08, 18)
     assert len(pts) == 3 and pts[-1] == 119
     assert abs(pts[0] - 39) <= 2 and abs(pts[1] - 79) <= 2
 
 
 def test_uvd_without_maxima_keeps_only_the_goal():
     e = np.linspace(0, 1, 60)[:, None]                    # a straight approach: no turning point
-    assert S.uvd(e) == [59]
-    np.testing.assert_array_equal(S.visual_1(e), [59] * 60)
+    assert S.uvd(e, 0.08, 18) == [59]
+    np.testing.assert_array_equal(S.visual_1(e, 0.08, 18), [59] * 60)
 
 
 def test_visual_2_nearest_frames_to_centres():
@@ -94,17 +94,23 @@ def test_vip_training_reduces_the_loss():
     frames = {"d": (np.linspace(0, 255, 12)[:, None, None, None] * np.ones((1, 84, 84, 3))
                     + rng.normal(0, 3, (12, 84, 84, 3))).clip(0, 255).astype(np.uint8)}
     torch.manual_seed(0)
-    before = S.vip_loss(*S.FrameEncoder()(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1)).item()
-    enc = S.train_vip(frames, steps=30, batch=8)
-    after = S.vip_loss(*enc(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1)).item()
+    before = S.vip_loss(*S.FrameEncoder(32)(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
+    enc = S.train_vip(frames, S.Args(vip_steps=30, vip_batch=8))
+    after = S.vip_loss(*enc(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
     assert after < before
 
 
 def test_names_and_aliases():
     assert S.canonical("PDS-l1") == "pds-l1" and S.canonical("Visual-II") == "visual-2"
     assert S.canonical("Goal-Cond.") == "goal" and S.canonical("time-I") == "time-1"
-    with pytest.raises(KeyError, match="choose one of"):
+    with pytest.raises(S.data.UserError, match="choose one of"):
         S.canonical("visual-3")
+    # what each policy conditions on: the one table every chapter reads
+    assert S.parts("goal") == [] and S.parts("time-2") == ["time-2"]
+    assert S.parts("pds-l1") == ["time-1", "language-1"] and S.parts("pds-v2") == ["time-1", "visual-2"]
+    assert [len(S.parts(p)) for p in S.POLICIES] == [0, 1, 1, 1, 1, 1, 2, 2, 2, 2]
+    with pytest.raises(S.data.UserError, match="unknown policy 'PDS-l1'"):   # canonical names only, past the CLI
+        S.parts("PDS-l1")
 
 
 def tiny_dataset(D, path, n=4, T=60):
@@ -125,19 +131,27 @@ def tiny_dataset(D, path, n=4, T=60):
 
 def test_sidecar_round_trip_and_rerun_is_a_no_op(D, tmp_path, capsys):
     path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
-    args = S.Args(dataset=path, embedder="state")
-    side = S.label(path, args)
+    cfg = S.Args(embedder="state")
+    side = S.label(path, cfg)
     demos = D.load_demos(path, ["robot0_eef_pos", "object"], "all")
-    want, _, _, _ = S.label_all(demos, args, has_images=False)
-    for c in S.SINGLE + list(S.DUAL):
-        got = S.load_labels(path, c)
+    want, _, _, _ = S.label_all(demos, path, cfg, has_images=False)
+    for c in S.SINGLE:
+        got = S.load_labels(path, [c])
         for n in demos:
-            np.testing.assert_array_equal(got[n], want[c][n])
-    np.testing.assert_array_equal(S.load_labels(path, "language-1")["demo_1"][:22], [21] * 21 + [45])
-    assert S.load_labels(path, "pds-l1")["demo_0"].shape == (60, 2)
+            np.testing.assert_array_equal(got[n][:, 0], want[c][n])
+    np.testing.assert_array_equal(S.load_labels(path, ["language-1"])["demo_1"][:22, 0], [21] * 21 + [45])
+    dual = S.load_labels(path, S.parts("pds-l1"))["demo_0"]
+    assert dual.shape == (60, 2)
+    np.testing.assert_array_equal(dual[:, 0], np.minimum(np.arange(60) + 10, 59))       # time-I, Eq. 8
+    np.testing.assert_array_equal(dual[:, 1], want["language-1"]["demo_0"])
+    assert S.load_labels(path, S.parts("goal"))["demo_0"].shape == (60, 0)
     mtime = os.path.getmtime(side)
-    S.label(path, args)
+    S.label(path, cfg)
     assert "up to date" in capsys.readouterr().out and os.path.getmtime(side) == mtime
+    # a changed parameter relabels: time-I with n = 5 (Eq. 8)
+    S.label(path, S.Args(embedder="state", n=5))
+    assert "labelling again" in capsys.readouterr().out
+    np.testing.assert_array_equal(S.load_labels(path, ["time-1"])["demo_0"][:3, 0], [5, 6, 7])
     with h5py.File(path, "r") as f:   # the dataset itself is never modified
         assert "subgoals" not in f["data/demo_0"]
 
@@ -176,15 +190,14 @@ def test_variance_per_camera_and_both(D, tmp_path):
             T = f[f"data/{n}/actions"].shape[0]
             for k in ("agentview_image", "robot0_eye_in_hand_image"):
                 f[f"data/{n}/obs"].create_dataset(k, data=rng.integers(0, 256, (T, 6, 6, 3), dtype=np.uint8))
-    args = S.Args(dataset=path, embedder="state")
-    S.label(path, args)
-    table = S.variance(path, args)
+    S.label(path, S.Args(embedder="state"))
+    table = S.variance(path)
     assert list(table) == ["agentview", "eye-in-hand", "both"]
     demos = D.load_demos(path, ["robot0_eef_pos", "object", "agentview_image"], "all")
     with h5py.File(S.sidecar_path(path), "r") as f:
         emb = {n: f[f"embedding/{n}"][()] for n in demos}
     groups, _ = S.similar_state_groups(emb, 0.0)
-    idx = S.load_labels(path, "time-1")
+    idx = {n: v[:, 0] for n, v in S.load_labels(path, ["time-1"]).items()}
     per_group = []
     for members in groups:
         x = np.array([demos[b]["obs"]["agentview_image"][idx[b][s]] for b, s in members], dtype=np.float64)
