@@ -486,7 +486,7 @@ class Agent:
 
 
 def scaled(cls, argv):
-    """The command line's starting configuration: the scale named by --scale (course if none)."""
+    """The command line's starting configuration: the scale --scale names (course if none)."""
     words = [a.split("=", 1)[1] if a.startswith("--scale=") else argv[i + 1] for i, a in enumerate(argv)
              if a.startswith("--scale=") or (a == "--scale" and i + 1 < len(argv))]
     return at_scale(words[-1] if words else "course", cls)

@@ -447,8 +447,8 @@ def write_videos(args, ckpt):
 
 
 def scaled(cls, argv):
-    """The starting configuration of `eval` and `sweep`: the --scale named (course if none)."""
-    return at_scale(training.scaled(training.Args, argv).scale, cls) if cls is not Table else None
+    """The starting configuration of `eval` and `sweep`: 05's for the --scale named, plus ours."""
+    return at_scale(training.scaled(cls, argv).scale, cls) if cls is not Table else None
 
 
 def main(args):
