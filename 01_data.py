@@ -22,6 +22,7 @@ Run
 Imports tasks/ (its UserError, re-exported here); imported by 02_subgoals.py and later
 chapters (`data = importlib.import_module("01_data")`).
 """
+import inspect
 import json
 import multiprocessing as mp
 import os
@@ -479,9 +480,8 @@ def cli(main, commands, default=None, defaults=None, argv=None):
     commands, default = (commands, default) if isinstance(commands, dict) else ({None: commands}, None)
     word = argv.pop(0) if argv and argv[0] in commands else default
     script = os.path.basename(sys.argv[0])
-    about = (commands[word].__doc__ or "").strip() + "\n\n--verbose: robosuite's start-up log on the console too"
-    if word:
-        about += f"\ncommands: {' | '.join(commands)} (default {default}; `{script} WORD --help` for each)"
+    about = inspect.cleandoc(commands[word].__doc__ or "") + "\n\n--verbose: robosuite's start-up log on the console too" + (
+        f"\n\ncommands: {' | '.join(commands)} (default {default}; `{script} WORD --help` for each)" if word else "")
     try:
         cls = commands[word]
         args = tyro.cli(cls, args=argv, default=defaults(cls, argv) if defaults else None,

@@ -8,9 +8,10 @@ observation as the goal g, then restarts from the same state and lets the traine
 reproducible from (seed, index) alone, whatever the number of worker processes.
 
 Subgoal fluctuation (Sec. V-B; the paper's measure is lost with Sec. III-B,
-docs/evaluation.md reconstructs it): each predicted subgoal is mapped to task progress, the normalised time
-index t / (T - 1) of its nearest demonstration frame; a step fluctuates when that progress
-drops by more than eta; a dual policy's step counts if either subgoal fluctuates.
+docs/evaluation.md reconstructs it): each predicted subgoal is mapped to task progress,
+the normalised time index t / (T - 1) of its nearest demonstration frame; a step
+fluctuates when that progress drops by more than eta; a dual policy's step counts if
+either subgoal fluctuates.
 
 Sections
   1. Names, seeds and the results store (one JSON record per task x obs x policy x seed x scale)

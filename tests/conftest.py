@@ -10,16 +10,16 @@ import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def D():
+def data():
     return importlib.import_module("01_data")
 
 
 @pytest.fixture(scope="session")
-def coffee_file(D, tmp_path_factory):
+def coffee_file(data, tmp_path_factory):
     """Two real Coffee demos from the scripted expert (seeds 0 and 1)."""
-    eps = [D.run_episode("coffee", s)[0] for s in (0, 1)]
+    eps = [data.run_episode("coffee", s)[0] for s in (0, 1)]
     import tasks
     Env, _ = tasks.get("coffee")
     path = str(tmp_path_factory.mktemp("data") / "coffee.hdf5")
-    D.write_dataset(path, eps, Env.env_args_static(), valid_frac=0.5)
+    data.write_dataset(path, eps, Env.env_args_static(), valid_frac=0.5)
     return path, eps

@@ -14,10 +14,10 @@ import torch
 
 from conftest import ROOT
 
-S = importlib.import_module("02_subgoals")
-C = importlib.import_module("03_cvae")
-P = importlib.import_module("04_policy")
-T = importlib.import_module("05_train")
+subgoals = importlib.import_module("02_subgoals")
+cvae = importlib.import_module("03_cvae")
+gmm_rnn = importlib.import_module("04_policy")
+training = importlib.import_module("05_train")
 
 # The paper's (or its sources') defaults, by the chapter whose Args owns them. The names
 # in ALIASES are what the same number was called elsewhere before it had one home.
@@ -134,17 +134,17 @@ def test_the_checker_finds_a_second_copy():
 
 
 def test_the_scales_are_overrides_of_the_chapter_defaults():
-    paper, course = T.at_scale("paper"), T.at_scale("course")
-    assert paper == dataclasses.replace(T.Args(), scale="paper")
-    assert paper.planner == C.Args() and paper.policy_net == P.Args() and paper.subgoals == S.Args()
-    changed = {f.name for f in dataclasses.fields(T.Args) if getattr(paper, f.name) != getattr(course, f.name)}
+    paper, course = training.at_scale("paper"), training.at_scale("course")
+    assert paper == dataclasses.replace(training.Args(), scale="paper")
+    assert paper.planner == cvae.Args() and paper.policy_net == gmm_rnn.Args() and paper.subgoals == subgoals.Args()
+    changed = {f.name for f in dataclasses.fields(training.Args) if getattr(paper, f.name) != getattr(course, f.name)}
     assert changed == {"scale", "steps", "lr", "demos", "planner", "policy_net"}
-    assert course.planner == dataclasses.replace(C.Args(), hidden=(256, 256))
-    assert course.policy_net == dataclasses.replace(P.Args(), hidden=256, image_hidden=400)
+    assert course.planner == dataclasses.replace(cvae.Args(), hidden=(256, 256))
+    assert course.policy_net == dataclasses.replace(gmm_rnn.Args(), hidden=256, image_hidden=400)
     # a flag overrides the scale: the command line starts from at_scale, then parses
-    assert T.scaled(T.Args, ["--scale", "paper"]).steps == 100_000 and T.scaled(T.Args, []).steps == 5000
-    with pytest.raises(T.UserError, match="unknown scale 'huge'"):
-        T.at_scale("huge")
+    assert training.scaled(training.Args, ["--scale", "paper"]).steps == 100_000 and training.scaled(training.Args, []).steps == 5000
+    with pytest.raises(training.UserError, match="unknown scale 'huge'"):
+        training.at_scale("huge")
 
 
 def run(script, *args, code=None):
@@ -166,19 +166,19 @@ def test_a_chapter_flag_on_the_command_line_reaches_the_built_model(coffee_file,
     prior_out = [v for k, v in ck["models"]["planner"].items() if k.startswith("prior.net") and k.endswith("weight")][-1]
     assert prior_out.shape[0] == 5 * (1 + 2 * 16)
     assert ck["models"]["policy"]["head.out.weight"].shape[0] == 3 * (1 + 2 * 7)
-    agent = T.Agent(str(tmp_path / "a" / "checkpoint.pt"))                      # rebuilt from the stored config
+    agent = training.Agent(str(tmp_path / "a" / "checkpoint.pt"))                      # rebuilt from the stored config
     assert agent.models["planner"].prior.K == 5 and agent.models["policy"].head.K == 3
     assert agent.args.subgoals.n == 4
     # the labels the run trained on are time-I with n = 4 (Eq. 8): the sidecar was relabelled
-    idx = S.load_labels(path, ["time-1"])
+    idx = subgoals.load_labels(path, ["time-1"])
     assert all((v[:-4, 0] == range(4, len(v))).all() for v in idx.values())
     # 06 takes the same flags and trains the cell it evaluates with them
     r = run("06_eval.py", *common, "--run", str(tmp_path / "b"), "--planner.modes", "5", "--seeds", "1",
             "--rollouts", "1", "--horizon", "3", "--workers", "1", "--results", str(tmp_path / "res"))
     assert r.returncode == 0, r.stderr[-2000:]
     assert "success" in r.stdout
-    assert T.Agent(str(tmp_path / "b" / "checkpoint.pt")).models["planner"].prior.K == 5
-    S.label(path, S.Args())                                                    # leave the shared file as it was
+    assert training.Agent(str(tmp_path / "b" / "checkpoint.pt")).models["planner"].prior.K == 5
+    subgoals.label(path, subgoals.Args())                                                    # leave the shared file as it was
 
 
 def test_unknown_names_exit_2_with_one_line():
@@ -199,7 +199,7 @@ def test_a_bug_inside_training_keeps_its_traceback(coffee_file, tmp_path):
     code = ("import importlib, runpy, sys\n"
             "C = importlib.import_module('03_cvae')\n"
             "def broken(*a): return {}['kl']\n"
-            "C.kl_single_sample = broken\n"
+            "cvae.kl_single_sample = broken\n"
             "sys.argv = ['05_train.py'] + sys.argv[1:]\n"
             "runpy.run_path('05_train.py', run_name='__main__')\n")
     r = run(None, "--dataset", path, "--steps", "2", "--run", str(tmp_path / "r"),

@@ -24,23 +24,23 @@ def fake_episode(rng, T, success=True):
     }
 
 
-def test_layout_round_trip(D, tmp_path):
+def test_layout_round_trip(data, tmp_path):
     rng = np.random.default_rng(0)
     eps = [fake_episode(rng, T, s) for T, s in ((12, True), (7, True), (9, False), (15, True))]
     path = str(tmp_path / "x.hdf5")
-    D.write_dataset(path, iter(eps), {"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}}, valid_frac=0.34)
+    data.write_dataset(path, iter(eps), {"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}}, valid_frac=0.34)
     with h5py.File(path, "r") as f:
         assert f["data"].attrs["total"] == 12 + 7 + 9 + 15
         assert json.loads(f["data"].attrs["env_args"])["env_name"] == "Coffee_D0"
         assert f["data/demo_1"].attrs["num_samples"] == 7
         assert f["data/demo_1"].attrs["model_file"] == "<mujoco/>"
         assert f["data/demo_0/datagen_info/subtask_term_signals/grasp"].shape == (12,)
-        m = D.masks(f)
+        m = data.masks(f)
     assert sorted(m["train"] + m["valid"]) == ["demo_0", "demo_1", "demo_3"]  # failure not trained on
     assert len(m["valid"]) == 1 and m["failed"] == ["demo_2"]
     for i, ep in enumerate(eps):
         with h5py.File(path, "r") as f:
-            d = D.load_demo(f, f"demo_{i}")
+            d = data.load_demo(f, f"demo_{i}")
         for k, v in ep["obs"].items():
             np.testing.assert_array_equal(d["obs"][k], v)
         np.testing.assert_array_equal(d["actions"], ep["actions"])
@@ -50,7 +50,7 @@ def test_layout_round_trip(D, tmp_path):
     assert not os.path.exists(path + ".partial")
 
 
-def test_interrupted_write_leaves_nothing(D, tmp_path):
+def test_interrupted_write_leaves_nothing(data, tmp_path):
     path = str(tmp_path / "x.hdf5")
     with open(path, "w") as f:
         f.write("old")
@@ -60,7 +60,7 @@ def test_interrupted_write_leaves_nothing(D, tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        D.write_dataset(path, dying(), {"env_name": "x"})
+        data.write_dataset(path, dying(), {"env_name": "x"})
     assert open(path).read() == "old"            # the earlier file is untouched
     assert not os.path.exists(path + ".partial")  # and no half-written file is left
 
@@ -84,28 +84,28 @@ def make_mimicgen_core_file(path, lengths=(6, 4, 5)):
     return lengths
 
 
-def test_real_mimicgen_core_layout_loads(D, tmp_path):
+def test_real_mimicgen_core_layout_loads(data, tmp_path):
     path = str(tmp_path / "core.hdf5")
     lengths = make_mimicgen_core_file(path)
-    demos = D.load_demos(path, D.LOW_DIM_KEYS, split="all")
+    demos = data.load_demos(path, data.LOW_DIM_KEYS, split="all")
     assert list(demos) == ["demo_0", "demo_1", "demo_2"]
     for (name, d), T in zip(demos.items(), lengths):
         assert d["rewards"].tolist() == [0.0] * (T - 1) + [1.0]  # derived sparse reward
         assert d["dones"].tolist() == [0] * (T - 1) + [1]
         assert d["signals"]["grasp"][2] == 1
-    with D.open_dataset(path) as f:
-        m = D.masks(f)
+    with data.open_dataset(path) as f:
+        m = data.masks(f)
     assert m == {"train": ["demo_0", "demo_1"], "valid": ["demo_2"]}
-    seq = D.SequenceDataset(D.load_demos(path, D.LOW_DIM_KEYS, "train"), D.LOW_DIM_KEYS, 10)
+    seq = data.SequenceDataset(data.load_demos(path, data.LOW_DIM_KEYS, "train"), data.LOW_DIM_KEYS, 10)
     assert len(seq) == 6 + 4 and seq.batch([0, 9])["object"].shape == (2, 10, 57)
 
 
-def test_sequence_windows_pad_like_robomimic(D):
+def test_sequence_windows_pad_like_robomimic(data):
     """Each step starts a window; steps past the end repeat the last frame (pad_mask 0)."""
     rng = np.random.default_rng(2)
     demos = {f"demo_{i}": {"obs": {"x": rng.normal(size=(T, 2))}, "actions": rng.normal(size=(T, 7))}
              for i, T in enumerate((3, 12))}
-    seq = D.SequenceDataset(demos, ["x"], seq_len=10)
+    seq = data.SequenceDataset(demos, ["x"], seq_len=10)
     assert len(seq) == 15
     for i in range(len(seq)):
         d, t = (("demo_0", i) if i < 3 else ("demo_1", i - 3))
@@ -117,35 +117,35 @@ def test_sequence_windows_pad_like_robomimic(D):
         np.testing.assert_array_equal(item["pad_mask"], mask)
 
 
-def test_normalization_stats(D):
+def test_normalization_stats(data):
     x = np.array([[0.0, 5.0], [2.0, 5.0], [4.0, 5.0]])
-    st = D.normalization_stats({"d": {"obs": {"k": x}, "actions": np.zeros((3, 7))}}, ["k"], std_floor=0.1)
+    st = data.normalization_stats({"d": {"obs": {"k": x}, "actions": np.zeros((3, 7))}}, ["k"], std_floor=0.1)
     np.testing.assert_allclose(st["k"]["mean"], [2.0, 5.0])
     np.testing.assert_allclose(st["k"]["std"], [np.sqrt(8 / 3), 0.1])  # constant dim floored
 
 
-def test_replay_reproduces_stored_observations(D, coffee_file):
+def test_replay_reproduces_stored_observations(data, coffee_file):
     path, _ = coffee_file
-    with D.open_dataset(path) as f:
-        env = D.env_from_file(f)
+    with data.open_dataset(path) as f:
+        env = data.env_from_file(f)
         for name in ("demo_0", "demo_1"):
-            d = D.load_demo(f, name)
-            D.reset_to(env, d["states"][0], d["model_file"])
+            d = data.load_demo(f, name)
+            data.reset_to(env, d["states"][0], d["model_file"])
             for t in range(0, len(d["actions"]), 9):
-                o = D.reset_to(env, d["states"][t])
-                for k in D.LOW_DIM_KEYS:
+                o = data.reset_to(env, d["states"][t])
+                for k in data.LOW_DIM_KEYS:
                     np.testing.assert_allclose(o[k], d["obs"][k][t], atol=1e-6, rtol=0, err_msg=f"{name} {k} t={t}")
 
 
-def test_coffee_object_vector_layout(D, coffee_file):
+def test_coffee_object_vector_layout(data, coffee_file):
     """57 values as MimicGen's Coffee; the relative position is the eef-frame position."""
-    import robosuite.utils.transform_utils as T
+    from robosuite.utils.transform_utils import quat2mat
     _, eps = coffee_file
     obs = eps[0]["obs"]
     assert obs["object"].shape[1] == 57
     t = 30
     pod_pos, pod_rel = obs["object"][t, 0:3], obs["object"][t, 7:10]
-    R = T.quat2mat(obs["robot0_eef_quat"][t])
+    R = quat2mat(obs["robot0_eef_quat"][t])
     np.testing.assert_allclose(R.T @ (pod_pos - obs["robot0_eef_pos"][t]), pod_rel, atol=1e-5)
 
 
@@ -154,23 +154,23 @@ def run_cli(*args):
                           capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
 
 
-def test_errors_are_one_clear_sentence(D, tmp_path):
-    with pytest.raises(D.UserError, match="collect"):
-        D.open_dataset(str(tmp_path / "missing.hdf5"))
+def test_errors_are_one_clear_sentence(data, tmp_path):
+    with pytest.raises(data.UserError, match="collect"):
+        data.open_dataset(str(tmp_path / "missing.hdf5"))
     bad = str(tmp_path / "bad.hdf5")
     with h5py.File(bad, "w") as f:
         f["something"] = np.zeros(3)
-    with pytest.raises(D.UserError, match="no 'data' group"):
-        D.open_dataset(bad)
+    with pytest.raises(data.UserError, match="no 'data' group"):
+        data.open_dataset(bad)
     with h5py.File(bad, "w") as f:
         f.create_group("data").attrs["env_args"] = "{}"
         f["data/demo_0/actions"] = np.zeros((4, 6))
         f["data/demo_0/states"] = np.zeros((4, 3))
         f["data/demo_0/obs/object"] = np.zeros((4, 3))
-    with pytest.raises(D.UserError, match=r"expected \(T, 7\)"):
-        D.open_dataset(bad)
+    with pytest.raises(data.UserError, match=r"expected \(T, 7\)"):
+        data.open_dataset(bad)
     import tasks
-    with pytest.raises(D.UserError, match="choose one of: coffee"):
+    with pytest.raises(data.UserError, match="choose one of: coffee"):
         tasks.get("espresso")
     r = run_cli("info", str(tmp_path / "missing.hdf5"))
     assert r.returncode == 2 and "no dataset at" in r.stderr and "Traceback" not in r.stderr
@@ -178,35 +178,36 @@ def test_errors_are_one_clear_sentence(D, tmp_path):
     assert r.returncode == 2 and "unknown task" in r.stderr
 
 
-def test_collect_cli_workers_match_in_process(D, tmp_path):
+def test_collect_cli_workers_match_in_process(data, tmp_path):
     out = str(tmp_path / "t.hdf5")
     r = run_cli("collect", "--task", "threading", "--n", "2", "--workers", "2", "--out", out)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert "[robosuite" not in r.stderr and "[robosuite" not in r.stdout    # a quiet console, workers too
     r = run_cli("info", out)
     assert r.returncode == 0 and "demos         2" in r.stdout
-    ep, _ = D.run_episode("threading", 0)   # episode 0 of --seed 0, run in this process
-    with D.open_dataset(out) as f:
-        np.testing.assert_array_equal(D.load_demo(f, "demo_0")["actions"], ep["actions"])
+    ep, _ = data.run_episode("threading", 0)   # episode 0 of --seed 0, run in this process
+    with data.open_dataset(out) as f:
+        np.testing.assert_array_equal(data.load_demo(f, "demo_0")["actions"], ep["actions"])
 
 
-def test_image_observations(D):
+def test_image_observations(data):
     import tasks
     env = tasks.make("threading", use_camera_obs=True, camera_size=84)
     env.rng = np.random.default_rng(0)
     obs = env.reset()
-    for k in D.IMAGE_KEYS:
+    for k in data.IMAGE_KEYS:
         assert obs[k].shape == (84, 84, 3) and obs[k].dtype == np.uint8 and obs[k].std() > 5
 
 
-def test_signals_keep_plan_order(D, tmp_path):
+def test_signals_keep_plan_order(data, tmp_path):
     """HDF5 lists keys alphabetically; the writer keeps the language plan's order."""
     ep = fake_episode(np.random.default_rng(0), 6)
     ep["signals"] = {"insert_2": np.zeros(6, np.int64), "grasp_1": np.ones(6, np.int64)}
     ep["plan"] = [["insert_2", "b"], ["grasp_1", "a"]]
     path = str(tmp_path / "x.hdf5")
-    D.write_dataset(path, [ep], {"env_name": "x"})
+    data.write_dataset(path, [ep], {"env_name": "x"})
     with h5py.File(path, "r") as f:
-        d = D.load_demo(f, "demo_0")
+        d = data.load_demo(f, "demo_0")
     assert list(d["signals"]) == ["insert_2", "grasp_1"] and d["plan"] == ep["plan"]
 
 
@@ -225,3 +226,18 @@ def test_two_camera_envs_in_one_process_render_their_own_frames():
     obs, _, _, _ = a.step(np.zeros(7))
     assert np.abs(obs["agentview_image"].astype(int) - first).mean() < 10   # still the threading scene
     assert obs["agentview_image"].std() > 5
+
+
+def test_robosuite_log_goes_to_a_file_unless_verbose(monkeypatch, tmp_path):
+    import logging
+    import tasks
+    monkeypatch.setattr(tasks, "ROBOSUITE_LOG", str(tmp_path / "rs.log"))
+    f = tasks._RobosuiteToFile()
+    record = lambda level: logging.LogRecord("robosuite_logs", level, "x.py", 1, "No private macro file found!", None, None)
+    monkeypatch.delenv("PDS_VERBOSE", raising=False)
+    assert f.filter(record(logging.WARNING)) is False                      # kept off the console ...
+    assert "No private macro file found!" in open(tmp_path / "rs.log").read()   # ... and in the log file
+    assert f.filter(record(logging.ERROR)) is True                         # errors still show
+    monkeypatch.setenv("PDS_VERBOSE", "1")                                 # --verbose
+    assert f.filter(record(logging.WARNING)) is True
+    assert any(isinstance(x, tasks._RobosuiteToFile) for x in logging.getLogger("robosuite_logs").filters)

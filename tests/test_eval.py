@@ -11,8 +11,8 @@ import pytest
 
 from conftest import ROOT
 
-E = importlib.import_module("06_eval")
-T = importlib.import_module("05_train")
+evaluation = importlib.import_module("06_eval")
+training = importlib.import_module("05_train")
 
 
 @pytest.fixture(scope="module")
@@ -20,14 +20,14 @@ def tiny_run(coffee_file, tmp_path_factory):
     """A 20-step pds-l1 checkpoint on the two-demo Coffee file (it acts badly, but it acts)."""
     path, _ = coffee_file
     run = str(tmp_path_factory.mktemp("run"))
-    T.train(T.at_scale("course", task="coffee", policy="pds-l1", dataset=path, run=run, steps=20, log_every=10))
+    training.train(training.at_scale("course", task="coffee", policy="pds-l1", dataset=path, run=run, steps=20, log_every=10))
     return os.path.join(run, "checkpoint.pt")
 
 
 def test_rollouts_do_not_depend_on_worker_count(tiny_run):
     jobs = [(0, 0), (0, 1), (1, 0)]
-    one = E.run_rollouts(tiny_run, "coffee", jobs, 1, 0.1, "1 worker", horizon=40)
-    two = E.run_rollouts(tiny_run, "coffee", jobs, 2, 0.1, "2 workers", horizon=40)
+    one = evaluation.run_rollouts(tiny_run, "coffee", jobs, 1, 0.1, "1 worker", horizon=40)
+    two = evaluation.run_rollouts(tiny_run, "coffee", jobs, 2, 0.1, "2 workers", horizon=40)
     assert one == two
     assert all(len(r["progress"]) == r["steps"] == 40 for r in one)       # a planner subgoal every step
     assert one[0]["progress"] != one[1]["progress"]                      # different initial states
@@ -35,7 +35,7 @@ def test_rollouts_do_not_depend_on_worker_count(tiny_run):
 
 def test_success_arithmetic_on_hand_made_records():
     rec = lambda outcomes: {"rollouts": [{"success": s} for s in outcomes]}
-    mean, std, rates = E.summarise([rec([1, 1, 0, 0]), rec([1, 1, 1, 0]), rec([1, 0, 0, 0])])
+    mean, std, rates = evaluation.summarise([rec([1, 1, 0, 0]), rec([1, 1, 1, 0]), rec([1, 0, 0, 0])])
     np.testing.assert_allclose(rates, [0.5, 0.75, 0.25])
     assert mean == pytest.approx(0.5)
     assert std == pytest.approx(np.sqrt(((0.0) ** 2 + 0.25 ** 2 + 0.25 ** 2) / 3))
@@ -43,42 +43,42 @@ def test_success_arithmetic_on_hand_made_records():
 
 def test_table_marking_rule():
     # best 0.9 is more than its std (0.05) above the next (0.7): bold; worst 0.1 vs next 0.12: within std
-    assert E.mark_extremes([0.1, 0.7, 0.9, 0.12], [0.05, 0.1, 0.05, 0.05]) == (2, None)
+    assert evaluation.mark_extremes([0.1, 0.7, 0.9, 0.12], [0.05, 0.1, 0.05, 0.05]) == (2, None)
     # a big std on the best cell keeps it unmarked; the worst stands out
-    assert E.mark_extremes([0.1, 0.7, 0.75, 0.5], [0.02, 0.1, 0.2, 0.05]) == (None, 0)
-    assert E.mark_extremes([0.5], [0.1]) == (None, None)
+    assert evaluation.mark_extremes([0.1, 0.7, 0.75, 0.5], [0.02, 0.1, 0.2, 0.05]) == (None, 0)
+    assert evaluation.mark_extremes([0.5], [0.1]) == (None, None)
 
 
 def test_fluctuation_count_by_hand():
     # progress 0.1 0.3 0.15 0.2 0.05: drops of 0.15 (t=2) and 0.15 (t=4) exceed eta = 0.1
-    assert E.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.1) == 2
-    assert E.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.2) == 0
+    assert evaluation.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.1) == 2
+    assert evaluation.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.2) == 0
     # dual: a step counts once if either subgoal drops
     dual = [[0.1, 0.5], [0.3, 0.3], [0.1, 0.3], [0.2, 0.4]]
-    assert E.fluctuations(dual, eta=0.1) == 2                             # t=1 (second), t=2 (first)
+    assert evaluation.fluctuations(dual, eta=0.1) == 2                             # t=1 (second), t=2 (first)
 
 
 def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     os.makedirs("runs/coffee/state/pds-l1")
     os.symlink(tiny_run, "runs/coffee/state/pds-l1/checkpoint.pt")
-    args = E.at_scale("course", policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30,
+    args = evaluation.at_scale("course", policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30,
                       results=str(tmp_path / "res"))
     done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course",
             "rollouts": [{"i": 0, "success": 1, "steps": 5, "fluctuations": 0, "progress": []}]}
-    E.write_json(E.cell_path(args.results, "coffee", "state", "pds-l1", 0, "course"), done)
+    evaluation.write_json(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", 0, "course"), done)
     calls = []
-    real = E.run_rollouts
-    monkeypatch.setattr(E, "run_rollouts", lambda ckpt, task, jobs, *a, **k: calls.append(jobs) or real(ckpt, task, jobs, *a, **k))
-    recs = E.evaluate(args)
+    real = evaluation.run_rollouts
+    monkeypatch.setattr(evaluation, "run_rollouts", lambda ckpt, task, jobs, *a, **k: calls.append(jobs) or real(ckpt, task, jobs, *a, **k))
+    recs = evaluation.evaluate(args)
     assert calls == [[(1, 0)]]                                           # seed 0 was not redone
     assert recs[0]["rollouts"][0]["success"] == 1 and recs[1]["seed"] == 1
-    again = E.evaluate(args)
+    again = evaluation.evaluate(args)
     assert calls == [[(1, 0)]] and again == recs                         # nothing redone at all
-    with open(E.cell_path(args.results, "coffee", "state", "pds-l1", 1, "course")) as f:
+    with open(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", 1, "course")) as f:
         rec = json.load(f)
     assert rec["commit"] and rec["args"]["rollouts"] == 1 and rec["args"]["planner"]["modes"] == 10
-    text = E.table(E.Table(results=args.results))
+    text = evaluation.table(evaluation.Table(results=args.results))
     assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
 
 
@@ -86,14 +86,14 @@ def test_clear_errors(tmp_path):
     r = subprocess.run([sys.executable, "06_eval.py", "--policy", "visual-3"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "unknown subgoal definition 'visual-3'" in r.stderr
     with pytest.raises(Exception, match="no checkpoint at"):
-        T.Agent(str(tmp_path / "missing.pt"))
+        training.Agent(str(tmp_path / "missing.pt"))
     with pytest.raises(Exception, match="no results"):
-        E.table(E.Table(results=str(tmp_path / "empty")))
+        evaluation.table(evaluation.Table(results=str(tmp_path / "empty")))
 
 
 def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
     import imageio
-    E.write_videos(E.at_scale("course", policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
+    evaluation.write_videos(evaluation.at_scale("course", policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
     (path,) = [os.path.join(tmp_path, "videos", f) for f in os.listdir(tmp_path / "videos")]
     frames = [f for f in imageio.get_reader(path)]   # (list() trips on the reader's length hint)
     assert path.endswith(".mp4") and len(frames) == 6
@@ -103,9 +103,9 @@ def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
 def test_fluctuation_summary_by_hand():
     cell = lambda policy, fl: {"policy": policy, "rollouts": [{"fluctuations": fl, "steps": 101}]}
     # single: 3 and 1 per 100 steps -> 2.0; dual: 1 -> single fluctuates 100% more
-    text = E.fluctuation_summary([cell("time-1", 3), cell("visual-1", 1), cell("pds-l1", 1), cell("goal", 9)])
+    text = evaluation.fluctuation_summary([cell("time-1", 3), cell("visual-1", 1), cell("pds-l1", 1), cell("goal", 9)])
     assert "single 2.00, dual 1.00" in text and "100% more than dual" in text
-    assert "50% less than" in E.fluctuation_summary([cell("time-1", 1), cell("pds-t2", 2)])
+    assert "50% less than" in evaluation.fluctuation_summary([cell("time-1", 1), cell("pds-t2", 2)])
 
 
 def test_expert_run_keeps_the_run_or_only_its_goal():
@@ -114,8 +114,8 @@ def test_expert_run_keeps_the_run_or_only_its_goal():
     import tasks
     Env, Expert = tasks.get("push1")
     env = Env(horizon=60)
-    run, ok = E.expert_run(env, Expert, 0, 3, keep=True)
-    last, ok2 = E.expert_run(env, Expert, 0, 3)
+    run, ok = evaluation.expert_run(env, Expert, 0, 3, keep=True)
+    last, ok2 = evaluation.expert_run(env, Expert, 0, 3)
     assert len(run) == 61 and len(last) == 1 and not ok and not ok2     # 60 steps: the push is not done
     for k in run[-1]:
         np.testing.assert_array_equal(run[-1][k], last[0][k])

@@ -1,7 +1,6 @@
 """03_cvae.py, 04_policy.py, 05_train.py: densities against torch.distributions, the
 cyclical schedule against its formula, the planner's modes, a tiny joint training run,
 bit-for-bit resume after a crash, and checkpoints loading in a fresh process."""
-import dataclasses
 import importlib
 import os
 import subprocess
@@ -14,9 +13,9 @@ import torch.distributions as td
 
 from conftest import ROOT
 
-C = importlib.import_module("03_cvae")
-P = importlib.import_module("04_policy")
-T = importlib.import_module("05_train")
+cvae = importlib.import_module("03_cvae")
+gmm_rnn = importlib.import_module("04_policy")
+training = importlib.import_module("05_train")
 
 
 def mixture(logits, mu, scale):
@@ -32,12 +31,12 @@ def test_gmm_kl_single_sample_matches_torch_distributions():
     p = mixture(logits, p_mu, torch.exp(0.5 * p_logvar))
     # per sample: the estimate is exactly log q(z) - log p(z)
     z = q.sample((7,), )                                                     # (7, B, Z)
-    ours = torch.stack([C.kl_single_sample(zi, q_mu, q_logvar, logits, p_mu, p_logvar) for zi in z])
+    ours = torch.stack([cvae.kl_single_sample(zi, q_mu, q_logvar, logits, p_mu, p_logvar) for zi in z])
     torch.testing.assert_close(ours, q.log_prob(z) - p.log_prob(z), rtol=1e-5, atol=1e-5)
     # in expectation: our estimator over many samples vs an independent Monte Carlo estimate
     n = 40_000
     z1 = q_mu + torch.exp(0.5 * q_logvar) * torch.randn(n, B, Z, generator=g)
-    ours_mc = C.kl_single_sample(z1.flatten(0, 1), q_mu.repeat(n, 1), q_logvar.repeat(n, 1), logits.repeat(n, 1),
+    ours_mc = cvae.kl_single_sample(z1.flatten(0, 1), q_mu.repeat(n, 1), q_logvar.repeat(n, 1), logits.repeat(n, 1),
                                  p_mu.repeat(n, 1, 1), p_logvar.repeat(n, 1, 1)).view(n, B).mean(0)
     z2 = q.sample((n,))
     ref = (q.log_prob(z2) - p.log_prob(z2)).mean(0)
@@ -47,24 +46,24 @@ def test_gmm_kl_single_sample_matches_torch_distributions():
 
 def test_policy_gmm_log_likelihood_matches_torch_distributions():
     torch.manual_seed(0)
-    head = P.GMMHead(16, act_dim=7, modes=5, min_std=1e-4)
+    head = gmm_rnn.GMMHead(16, act_dim=7, modes=5, min_std=1e-4)
     h, a = torch.randn(4, 3, 16), torch.rand(4, 3, 7) * 2 - 1
     logits, mu, std = head(h)
     assert torch.all(mu.abs() < 1) and torch.all(std >= 1e-4)
     ref = mixture(logits, mu, std).log_prob(a)
-    torch.testing.assert_close(P.gmm_log_prob(a, logits, mu, std), ref, rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(gmm_rnn.gmm_log_prob(a, logits, mu, std), ref, rtol=1e-6, atol=1e-6)
 
 
 def test_cyclical_beta_formula():
     # T = 100, M = 4 -> period 25; R = 0.5 -> beta ramps over 12.5 steps then stays at max
-    got = [C.cyclical_beta(s, 100, 4, 0.5, 2.0) for s in (0, 6, 12, 13, 24, 25, 30, 99)]
+    got = [cvae.cyclical_beta(s, 100, 4, 0.5, 2.0) for s in (0, 6, 12, 13, 24, 25, 30, 99)]
     want = [0.0, 2 * 6 / 12.5, 2 * 12 / 12.5, 2.0, 2.0, 0.0, 2 * 5 / 12.5, 2.0]
     np.testing.assert_allclose(got, want)
 
 
 def test_planner_dual_latent_and_prior_mode():
     torch.manual_seed(0)
-    net = C.Planner(obs_dim=6, n_sub=2, cfg=C.Args(latent=8, modes=3, hidden=(16, 16)))
+    net = cvae.Planner(obs_dim=6, n_sub=2, cfg=cvae.Args(latent=8, modes=3, hidden=(16, 16)))
     s, g, sub = torch.randn(5, 6), torch.randn(5, 6), torch.randn(5, 2, 6)
     l, loss, info, recon = net(s, g, sub, beta=0.5)
     assert l.shape == (5, 8) and recon.shape == (5, 2, 6)                    # one latent, both subgoals
@@ -80,15 +79,15 @@ def test_planner_dual_latent_and_prior_mode():
 def test_image_modality_joint_loss_has_every_term():
     torch.manual_seed(0)
     B, L = 2, 3
-    args = T.override(T.Args(policy="pds-l1", obs="image"), {
+    args = training.override(training.Args(policy="pds-l1", obs="image"), {
         "planner": {"latent": 8, "modes": 3, "hidden": (16,), "gan_weight": 0.1},
         "policy_net": {"image_hidden": 16, "layers": 1, "modes": 2}})
-    models = T.build_models(args, {"obs_dim": 20, "proprio_dim": 9})
+    models = training.build_models(args, {"obs_dim": 20, "proprio_dim": 9})
     frames = lambda *shape: torch.randint(0, 256, (*shape, 84, 84, 3), dtype=torch.uint8)
     batch = {"s": frames(B, L), "g": frames(B, L), "sub": frames(B, L, 2), "actions": torch.rand(B, L, 7) * 2 - 1,
              "pad_mask": torch.ones(B, L, dtype=torch.bool), "vip": frames(4, B),
              "obs": {"proprio": torch.randn(B, L, 9), "agentview_image": frames(B, L), "robot0_eye_in_hand_image": frames(B, L)}}
-    loss, terms, d_loss = T.joint_loss(models, batch, 1.0, args)
+    loss, terms, d_loss = training.joint_loss(models, batch, 1.0, args)
     assert set(terms) == {"recon", "kl", "gan", "vip", "policy_nll"}
     loss.backward()
     d_loss.backward()
@@ -96,10 +95,10 @@ def test_image_modality_joint_loss_has_every_term():
 
 
 def test_loss_guard_names_term_and_step(tmp_path):
-    with pytest.raises(T.TrainingError, match=r"'kl' is nan at step 7"):
-        T.check_terms({"recon": torch.tensor(1.0), "kl": torch.tensor(float("nan"))}, 7, str(tmp_path / "c.pt"))
-    with pytest.raises(T.TrainingError, match=r"'recon' is 1e\+09 at step 3"):
-        T.check_terms({"recon": torch.tensor(1e9)}, 3, str(tmp_path / "c.pt"))
+    with pytest.raises(training.TrainingError, match=r"'kl' is nan at step 7"):
+        training.check_terms({"recon": torch.tensor(1.0), "kl": torch.tensor(float("nan"))}, 7, str(tmp_path / "c.pt"))
+    with pytest.raises(training.TrainingError, match=r"'recon' is 1e\+09 at step 3"):
+        training.check_terms({"recon": torch.tensor(1e9)}, 3, str(tmp_path / "c.pt"))
 
 
 def run_train(*extra, env=None):
@@ -141,7 +140,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     assert "complete" in run_train(*common, "--run", str(tmp_path / "a")).stdout
     # a fresh process loads the checkpoint and acts exactly as this one does
     code = ("import importlib, torch, numpy as np, sys; T = importlib.import_module('05_train');"
-            "ag = T.Agent(sys.argv[1]); import h5py;"
+            "ag = training.Agent(sys.argv[1]); import h5py;"
             "f = h5py.File(sys.argv[2]); o = {k: f['data/demo_0/obs'][k][5] for k in f['data/demo_0/obs']};"
             "g = {k: f['data/demo_0/obs'][k][-1] for k in f['data/demo_0/obs']};"
             "ag.reset(g); torch.manual_seed(0); print(repr(ag.act(o).tolist()))")
@@ -152,7 +151,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     with h5py.File(path) as f:
         o = {k: f["data/demo_0/obs"][k][5] for k in f["data/demo_0/obs"]}
         g = {k: f["data/demo_0/obs"][k][-1] for k in f["data/demo_0/obs"]}
-    ag = T.Agent(str(tmp_path / "a" / "checkpoint.pt"))
+    ag = training.Agent(str(tmp_path / "a" / "checkpoint.pt"))
     ag.reset(g)
     torch.manual_seed(0)
     act = ag.act(o)
@@ -164,43 +163,43 @@ def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     r = run_train("--policy", "time-3", "--run", str(tmp_path / "x"))
     assert r.returncode == 2 and "unknown subgoal definition 'time-3'" in r.stderr
     with pytest.raises(Exception, match="no checkpoint at"):
-        T.Agent(str(tmp_path / "nothing.pt"))
-    assert T.resolve(T.Args(policy="PDS-l1", task="Coffee_D0")) == T.Args(policy="pds-l1", task="coffee")
+        training.Agent(str(tmp_path / "nothing.pt"))
+    assert training.resolve(training.Args(policy="PDS-l1", task="Coffee_D0")) == training.Args(policy="pds-l1", task="coffee")
 
 
-def test_image_run_starts_from_the_vip_encoder_and_acts(D, tmp_path):
+def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
     """Synthetic frames: 02 labels with a (3-step) VIP embedder and keeps its weights; a
     2-step image run of 05 initialises the planner's shared encoder from them; the
     checkpoint acts on an image observation."""
-    S = importlib.import_module("02_subgoals")
+    subgoals = importlib.import_module("02_subgoals")
     rng = np.random.default_rng(0)
     L = 24
     eps = []
     for i in range(2):
         obs = {"robot0_eef_pos": rng.normal(size=(L, 3)), "robot0_eef_quat": rng.normal(size=(L, 4)),
                "robot0_gripper_qpos": rng.normal(size=(L, 2)), "object": rng.normal(size=(L, 5)),
-               **{k: rng.integers(0, 256, (L, 84, 84, 3), dtype=np.uint8) for k in D.IMAGE_KEYS}}
+               **{k: rng.integers(0, 256, (L, 84, 84, 3), dtype=np.uint8) for k in data.IMAGE_KEYS}}
         eps.append({"obs": obs, "actions": rng.uniform(-1, 1, (L, 7)), "states": np.zeros((L, 3)),
                     "rewards": np.zeros(L), "dones": np.eye(1, L, L - 1)[0], "model_file": "",
                     "signals": {"a": (np.arange(L) >= 10).astype(int)}, "plan": [["a", "do a"]], "success": True})
     path = str(tmp_path / "img.hdf5")
-    D.write_dataset(path, eps, {"env_name": "Coffee_D0"}, valid_frac=0.5)
-    S.label(path, S.Args(vip_steps=3))
-    vip = torch.load(S.vip_weights_path(path), weights_only=True)
+    data.write_dataset(path, eps, {"env_name": "Coffee_D0"}, valid_frac=0.5)
+    subgoals.label(path, subgoals.Args(vip_steps=3))
+    vip = torch.load(subgoals.vip_weights_path(path), weights_only=True)
     run = str(tmp_path / "run")
-    T.train(T.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2,
+    training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2,
                        log_every=1, subgoals={"vip_steps": 3}))
     w0 = vip["net.0.weight"]
     first = lambda r: torch.load(os.path.join(r, "checkpoint.pt"), weights_only=True)["models"]["planner"]["encoder.net.0.weight"]
     assert (first(run) - w0).abs().max() < 0.01                          # two Adam steps away from VIP's
-    fresh = C.Planner(10, 1, C.Args(), image=True, embed_dim=32).encoder.net[0].weight
+    fresh = cvae.Planner(10, 1, cvae.Args(), image=True, embed_dim=32).encoder.net[0].weight
     assert (fresh - w0).abs().max() > 0.05                               # ... not from a fresh init
     # --resume on a run that has no checkpoint yet (how 06 and 07 make runs) starts from VIP too
     run_r = str(tmp_path / "run_resume")
-    T.train(T.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2,
+    training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2,
                        log_every=1, resume=True, subgoals={"vip_steps": 3}))
     torch.testing.assert_close(first(run_r), first(run))
-    ag = T.Agent(os.path.join(run, "checkpoint.pt"))
+    ag = training.Agent(os.path.join(run, "checkpoint.pt"))
     o = {k: v[3] for k, v in eps[0]["obs"].items()}
     ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
     a = ag.act(o)
@@ -215,13 +214,13 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
     state, outs = None, []
     with torch.no_grad():
         for t in range(4):
-            h, state = P.lstm_step(rnn, x[:, t], state)
+            h, state = gmm_rnn.lstm_step(rnn, x[:, t], state)
             outs.append(h)
     torch.testing.assert_close(torch.stack(outs, 1), ref.detach(), rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(state[0], h_ref.detach(), rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(state[1], c_ref.detach(), rtol=1e-5, atol=1e-6)
     # act() over 12 steps: the LSTM restarts at step 10, so step 11 sees only steps 10-11
-    pol = P.Policy(obs_dim=4, cond_dim=2, cfg=P.Args(hidden=8, layers=2, modes=3, seq_len=10))
+    pol = gmm_rnn.Policy(obs_dim=4, cond_dim=2, cfg=gmm_rnn.Args(hidden=8, layers=2, modes=3, seq_len=10))
     obs, cond = torch.randn(12, 4), torch.randn(12, 2)
     for t in range(12):
         a = pol.act(obs[t], cond[t])
@@ -230,9 +229,9 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
 
 
 def test_planner_and_policy_chapters_run_standalone(coffee_file):
-    S = importlib.import_module("02_subgoals")
+    subgoals = importlib.import_module("02_subgoals")
     path, _ = coffee_file
-    S.label(path, S.Args())
+    subgoals.label(path, subgoals.Args())
     r = subprocess.run([sys.executable, "03_cvae.py", path, "--steps", "5", "--batch", "32"], cwd=ROOT,
                        capture_output=True, text=True)
     assert r.returncode == 0 and "subgoal MSE" in r.stdout, r.stderr[-1500:]

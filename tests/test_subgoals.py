@@ -12,39 +12,39 @@ import torch
 
 from conftest import ROOT
 
-S = importlib.import_module("02_subgoals")
+subgoals = importlib.import_module("02_subgoals")
 
 
 def test_goal_and_time_definitions_by_hand():
-    np.testing.assert_array_equal(S.goal(4), [3, 3, 3, 3])
-    np.testing.assert_array_equal(S.time_1(5, n=10), [4, 4, 4, 4, 4])          # demo shorter than n
-    np.testing.assert_array_equal(S.time_1(13, n=10), [10, 11, 12] + [12] * 10)
+    np.testing.assert_array_equal(subgoals.goal(4), [3, 3, 3, 3])
+    np.testing.assert_array_equal(subgoals.time_1(5, n=10), [4, 4, 4, 4, 4])          # demo shorter than n
+    np.testing.assert_array_equal(subgoals.time_1(13, n=10), [10, 11, 12] + [12] * 10)
     # K = 4 on T = 10: M = ceil([2.5, 5, 7.5, 10]) - 1 = [2, 4, 7, 9]
-    np.testing.assert_array_equal(S.time_2(10, K=4), [2, 2, 4, 4, 7, 7, 7, 9, 9, 9])
+    np.testing.assert_array_equal(subgoals.time_2(10, K=4), [2, 2, 4, 4, 7, 7, 7, 9, 9, 9])
 
 
 def test_every_definition_points_forward():
     T = 37
-    for idx in (S.goal(T), S.time_1(T, 10), S.time_2(T, 8), S.from_boundaries(T, [3, 20])):
+    for idx in (subgoals.goal(T), subgoals.time_1(T, 10), subgoals.time_2(T, 8), subgoals.from_boundaries(T, [3, 20])):
         assert idx[-1] == T - 1 and np.all(idx[:-1] > np.arange(T - 1))
 
 
 def test_language_1_by_hand():
     sig = {"grasp": [0, 0, 1, 1, 0, 0, 0, 0], "insert": [1, 0, 0, 0, 0, 1, 1, 1]}
     # grasp first fires at 2; insert's first firing after that is 5; the end closes at 7
-    np.testing.assert_array_equal(S.language_1(8, sig), [2, 2, 5, 5, 5, 7, 7, 7])
+    np.testing.assert_array_equal(subgoals.language_1(8, sig), [2, 2, 5, 5, 5, 7, 7, 7])
     # a step that never fires is skipped
-    np.testing.assert_array_equal(S.language_1(6, {"a": [0] * 6, "b": [0, 0, 0, 1, 1, 1]}), [3, 3, 3, 5, 5, 5])
+    np.testing.assert_array_equal(subgoals.language_1(6, {"a": [0] * 6, "b": [0, 0, 0, 1, 1, 1]}), [3, 3, 3, 5, 5, 5])
     # a file without the plan order (alphabetical keys) is ordered by first firing
     unordered = {"a_late": [0, 0, 0, 0, 1, 1], "b_early": [0, 1, 1, 1, 1, 1]}
-    np.testing.assert_array_equal(S.language_1(6, unordered, ordered=False), [1, 4, 4, 4, 5, 5])
+    np.testing.assert_array_equal(subgoals.language_1(6, unordered, ordered=False), [1, 4, 4, 4, 5, 5])
 
 
 def test_rbf_smoothing_is_kernel_regression():
     y = np.array([0.0, 1.0, 4.0, 2.0])
     w = lambda i, j: np.exp(-0.08 * (i - j) ** 2)
     want = [sum(w(i, j) * y[j] for j in range(4)) / sum(w(i, j) for j in range(4)) for i in range(4)]
-    np.testing.assert_allclose(S.rbf_smooth(y, 0.08), want)
+    np.testing.assert_allclose(subgoals.rbf_smooth(y, 0.08), want)
 
 
 def test_uvd_finds_known_turning_points():
@@ -52,29 +52,29 @@ def test_uvd_finds_known_turning_points():
     # is e = 1. Distance to the goal peaks where the last approach starts (79); from there
     # the distance to e(79) = 0 peaks where the second segment starts (39).
     e = np.concatenate([np.linspace(0, 1, 40), np.linspace(1, 0, 41)[1:], np.linspace(0, 1, 41)[1:]])[:, None]
-    pts = S.uvd(e, 0.08, 18)
+    pts = subgoals.uvd(e, 0.08, 18)
     assert len(pts) == 3 and pts[-1] == 119
     assert abs(pts[0] - 39) <= 2 and abs(pts[1] - 79) <= 2
 
 
 def test_uvd_without_maxima_keeps_only_the_goal():
     e = np.linspace(0, 1, 60)[:, None]                    # a straight approach: no turning point
-    assert S.uvd(e, 0.08, 18) == [59]
-    np.testing.assert_array_equal(S.visual_1(e, 0.08, 18), [59] * 60)
+    assert subgoals.uvd(e, 0.08, 18) == [59]
+    np.testing.assert_array_equal(subgoals.visual_1(e, 0.08, 18), [59] * 60)
 
 
 def test_visual_2_nearest_frames_to_centres():
     emb = {"a": np.arange(30.0)[:, None], "b": np.arange(30.0)[:, None]}
     pts = {"a": [5, 15, 29], "b": [7, 17, 29]}             # K = 3 centres: 6, 16, 29
-    out = S.visual_2(emb, pts, delta=3)
+    out = subgoals.visual_2(emb, pts, delta=3)
     for n in emb:
-        np.testing.assert_array_equal(out[n], S.from_boundaries(30, [6, 16, 29]))
+        np.testing.assert_array_equal(out[n], subgoals.from_boundaries(30, [6, 16, 29]))
 
 
 def test_visual_2_drops_a_cluster_with_no_frame_far_enough():
     emb = {"a": np.arange(7.0)[:, None], "b": np.arange(7.0)[:, None]}
     pts = {"a": [2, 5], "b": [2, 5]}                       # 2 centres, but delta = 10 > T
-    out = S.visual_2(emb, pts, delta=10)
+    out = subgoals.visual_2(emb, pts, delta=10)
     kept = set(np.unique(out["a"][:-1]).tolist()) - {6}
     assert len(kept) == 1 and kept <= {2, 5}
 
@@ -82,7 +82,7 @@ def test_visual_2_drops_a_cluster_with_no_frame_far_enough():
 def test_vip_loss_matches_the_formula():
     torch.manual_seed(0)
     phi = [torch.randn(5, 3, dtype=torch.float64) for _ in range(4)]
-    got = S.vip_loss(*phi, gamma=0.98).item()
+    got = subgoals.vip_loss(*phi, gamma=0.98).item()
     p0, pt, pt1, pg = [p.numpy() for p in phi]
     V = lambda a, b: -np.sqrt(((a - b) ** 2).sum(1))
     want = (1 - 0.98) * np.mean(-V(p0, pg)) + np.log(np.mean(np.exp(-(-1 + 0.98 * V(pt1, pg) - V(pt, pg)))))
@@ -94,26 +94,26 @@ def test_vip_training_reduces_the_loss():
     frames = {"d": (np.linspace(0, 255, 12)[:, None, None, None] * np.ones((1, 84, 84, 3))
                     + rng.normal(0, 3, (12, 84, 84, 3))).clip(0, 255).astype(np.uint8)}
     torch.manual_seed(0)
-    before = S.vip_loss(*S.FrameEncoder(32)(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
-    enc = S.train_vip(frames, S.Args(vip_steps=30, vip_batch=8))
-    after = S.vip_loss(*enc(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
+    before = subgoals.vip_loss(*subgoals.FrameEncoder(32)(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
+    enc = subgoals.train_vip(frames, subgoals.Args(vip_steps=30, vip_batch=8))
+    after = subgoals.vip_loss(*enc(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
     assert after < before
 
 
 def test_names_and_aliases():
-    assert S.canonical("PDS-l1") == "pds-l1" and S.canonical("Visual-II") == "visual-2"
-    assert S.canonical("Goal-Cond.") == "goal" and S.canonical("time-I") == "time-1"
-    with pytest.raises(S.data.UserError, match="choose one of"):
-        S.canonical("visual-3")
+    assert subgoals.canonical("PDS-l1") == "pds-l1" and subgoals.canonical("Visual-II") == "visual-2"
+    assert subgoals.canonical("Goal-Cond.") == "goal" and subgoals.canonical("time-I") == "time-1"
+    with pytest.raises(subgoals.data.UserError, match="choose one of"):
+        subgoals.canonical("visual-3")
     # what each policy conditions on: the one table every chapter reads
-    assert S.parts("goal") == [] and S.parts("time-2") == ["time-2"]
-    assert S.parts("pds-l1") == ["time-1", "language-1"] and S.parts("pds-v2") == ["time-1", "visual-2"]
-    assert [len(S.parts(p)) for p in S.POLICIES] == [0, 1, 1, 1, 1, 1, 2, 2, 2, 2]
-    with pytest.raises(S.data.UserError, match="unknown policy 'PDS-l1'"):   # canonical names only, past the CLI
-        S.parts("PDS-l1")
+    assert subgoals.parts("goal") == [] and subgoals.parts("time-2") == ["time-2"]
+    assert subgoals.parts("pds-l1") == ["time-1", "language-1"] and subgoals.parts("pds-v2") == ["time-1", "visual-2"]
+    assert [len(subgoals.parts(p)) for p in subgoals.POLICIES] == [0, 1, 1, 1, 1, 1, 2, 2, 2, 2]
+    with pytest.raises(subgoals.data.UserError, match="unknown policy 'PDS-l1'"):   # canonical names only, past the CLI
+        subgoals.parts("PDS-l1")
 
 
-def tiny_dataset(D, path, n=4, T=60):
+def tiny_dataset(data, path, n=4, T=60):
     """State-only demos with two plan signals, written in the project layout."""
     rng = np.random.default_rng(0)
     eps = []
@@ -125,50 +125,50 @@ def tiny_dataset(D, path, n=4, T=60):
                     "rewards": np.zeros(T), "dones": np.eye(1, T, T - 1)[0], "model_file": "",
                     "signals": {"up": (np.arange(T) >= 20 + i).astype(int), "down": (np.arange(T) >= 45).astype(int)},
                     "plan": [["up", "go up"], ["down", "come down"]], "success": True})
-    D.write_dataset(path, eps, {"env_name": "toy"})
+    data.write_dataset(path, eps, {"env_name": "toy"})
     return path
 
 
-def test_sidecar_round_trip_and_rerun_is_a_no_op(D, tmp_path, capsys):
-    path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
-    cfg = S.Args(embedder="state")
-    side = S.label(path, cfg)
-    demos = D.load_demos(path, ["robot0_eef_pos", "object"], "all")
-    want, _, _, _ = S.label_all(demos, path, cfg, has_images=False)
-    for c in S.SINGLE:
-        got = S.load_labels(path, [c])
+def test_sidecar_round_trip_and_rerun_is_a_no_op(data, tmp_path, capsys):
+    path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
+    cfg = subgoals.Args(embedder="state")
+    side = subgoals.label(path, cfg)
+    demos = data.load_demos(path, ["robot0_eef_pos", "object"], "all")
+    want, _, _, _ = subgoals.label_all(demos, path, cfg, has_images=False)
+    for c in subgoals.SINGLE:
+        got = subgoals.load_labels(path, [c])
         for n in demos:
             np.testing.assert_array_equal(got[n][:, 0], want[c][n])
-    np.testing.assert_array_equal(S.load_labels(path, ["language-1"])["demo_1"][:22, 0], [21] * 21 + [45])
-    dual = S.load_labels(path, S.parts("pds-l1"))["demo_0"]
+    np.testing.assert_array_equal(subgoals.load_labels(path, ["language-1"])["demo_1"][:22, 0], [21] * 21 + [45])
+    dual = subgoals.load_labels(path, subgoals.parts("pds-l1"))["demo_0"]
     assert dual.shape == (60, 2)
     np.testing.assert_array_equal(dual[:, 0], np.minimum(np.arange(60) + 10, 59))       # time-I, Eq. 8
     np.testing.assert_array_equal(dual[:, 1], want["language-1"]["demo_0"])
-    assert S.load_labels(path, S.parts("goal"))["demo_0"].shape == (60, 0)
+    assert subgoals.load_labels(path, subgoals.parts("goal"))["demo_0"].shape == (60, 0)
     mtime = os.path.getmtime(side)
-    S.label(path, cfg)
+    subgoals.label(path, cfg)
     assert "up to date" in capsys.readouterr().out and os.path.getmtime(side) == mtime
     # a changed parameter relabels: time-I with n = 5 (Eq. 8)
-    S.label(path, S.Args(embedder="state", n=5))
+    subgoals.label(path, subgoals.Args(embedder="state", n=5))
     assert "labelling again" in capsys.readouterr().out
-    np.testing.assert_array_equal(S.load_labels(path, ["time-1"])["demo_0"][:3, 0], [5, 6, 7])
+    np.testing.assert_array_equal(subgoals.load_labels(path, ["time-1"])["demo_0"][:3, 0], [5, 6, 7])
     with h5py.File(path, "r") as f:   # the dataset itself is never modified
         assert "subgoals" not in f["data/demo_0"]
 
 
 def test_subgoal_variance_matches_a_direct_computation():
     feats = {n: np.zeros((5, 2)) for n in "abc"}           # all states alike: one group per anchor
-    groups, _ = S.similar_state_groups(feats, eps=0.1, stride=5)
+    groups, _ = subgoals.similar_state_groups(feats, eps=0.1, stride=5)
     assert len(groups) == 3 and all(len(g) == 3 for g in groups)
     values = {"a": np.array([[0.0], [1.0], [2.0], [3.0], [4.0]]), "b": np.array([[0.0], [0.0], [0.0], [6.0], [0.0]]),
               "c": np.array([[0.0], [0.0], [0.0], [0.0], [9.0]])}
     idx = {"a": np.array([3] * 5), "b": np.array([3] * 5), "c": np.array([4] * 5)}
     # each group's subgoals: a -> 3.0, b -> 6.0, c -> 9.0: variance 6.0
-    assert S.subgoal_variance(groups, values, idx) == pytest.approx(np.var([3.0, 6.0, 9.0]))
+    assert subgoals.subgoal_variance(groups, values, idx) == pytest.approx(np.var([3.0, 6.0, 9.0]))
 
 
-def test_cli_label_variance_plot(D, tmp_path):
-    path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
+def test_cli_label_variance_plot(data, tmp_path):
+    path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
     run = lambda *a: subprocess.run([sys.executable, os.path.join(ROOT, "02_subgoals.py"), *a], cwd=ROOT,
                                     capture_output=True, text=True)
     assert run("label", path, "--embedder", "state").returncode == 0
@@ -180,28 +180,28 @@ def test_cli_label_variance_plot(D, tmp_path):
     assert r.returncode == 2 and "collect" in r.stderr
 
 
-def test_variance_per_camera_and_both(D, tmp_path):
+def test_variance_per_camera_and_both(data, tmp_path):
     """Two cameras: one column each, checked against a direct loop over the groups, and
     "both" (frames side by side, equal pixel counts) = the mean of the two columns."""
-    path = tiny_dataset(D, str(tmp_path / "toy.hdf5"))
+    path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
     rng = np.random.default_rng(1)
     with h5py.File(path, "a") as f:
         for n in f["data"]:
             T = f[f"data/{n}/actions"].shape[0]
             for k in ("agentview_image", "robot0_eye_in_hand_image"):
                 f[f"data/{n}/obs"].create_dataset(k, data=rng.integers(0, 256, (T, 6, 6, 3), dtype=np.uint8))
-    S.label(path, S.Args(embedder="state"))
-    table = S.variance(path)
+    subgoals.label(path, subgoals.Args(embedder="state"))
+    table = subgoals.variance(path)
     assert list(table) == ["agentview", "eye-in-hand", "both"]
-    demos = D.load_demos(path, ["robot0_eef_pos", "object", "agentview_image"], "all")
-    with h5py.File(S.sidecar_path(path), "r") as f:
+    demos = data.load_demos(path, ["robot0_eef_pos", "object", "agentview_image"], "all")
+    with h5py.File(subgoals.sidecar_path(path), "r") as f:
         emb = {n: f[f"embedding/{n}"][()] for n in demos}
-    groups, _ = S.similar_state_groups(emb, 0.0)
-    idx = {n: v[:, 0] for n, v in S.load_labels(path, ["time-1"]).items()}
+    groups, _ = subgoals.similar_state_groups(emb, 0.0)
+    idx = {n: v[:, 0] for n, v in subgoals.load_labels(path, ["time-1"]).items()}
     per_group = []
     for members in groups:
         x = np.array([demos[b]["obs"]["agentview_image"][idx[b][s]] for b, s in members], dtype=np.float64)
         per_group.append(np.mean(((x - x.mean(0)) ** 2).mean(0)))
     assert table["agentview"]["time-1"] == pytest.approx(np.mean(per_group))
-    for c in S.SINGLE:
+    for c in subgoals.SINGLE:
         assert table["both"][c] == pytest.approx((table["agentview"][c] + table["eye-in-hand"][c]) / 2)

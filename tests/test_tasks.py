@@ -9,10 +9,10 @@ import tasks
 
 
 @pytest.mark.parametrize("name", tasks.names())
-def test_expert_succeeds_and_plan_fires_in_order(D, name):
+def test_expert_succeeds_and_plan_fires_in_order(data, name):
     env = None
     for seed in (0, 1):
-        ep, env = D.run_episode(name, seed, env=env)
+        ep, env = data.run_episode(name, seed, env=env)
         assert ep["success"], f"{name} expert failed on seed {seed}"
         firsts = [int(np.argmax(v)) if v.any() else -1 for v in ep["signals"].values()]
         assert min(firsts) >= 0 and firsts == sorted(firsts), (name, firsts)
@@ -190,7 +190,7 @@ def test_contact_sheet(tmp_path):
 
 
 @pytest.mark.parametrize("name", tasks.names())
-def test_replay_reproduces_observation_every_task(D, name):
+def test_replay_reproduces_observation_every_task(data, name):
     """Stored state + model_file -> the stored low-dim observation, in a fresh env."""
     Env, Expert = tasks.get(name)
     env = Env()
@@ -200,14 +200,14 @@ def test_replay_reproduces_observation_every_task(D, name):
     saved = []
     for t in range(60):
         if t % 15 == 0:
-            saved.append((env.sim.get_state().flatten(), {k: np.array(obs[k]) for k in D.LOW_DIM_KEYS}))
+            saved.append((env.sim.get_state().flatten(), {k: np.array(obs[k]) for k in data.LOW_DIM_KEYS}))
         obs, _, _, _ = env.step(expert.act())
     xml = env.sim.model.get_xml()
     other = Env()
-    D.reset_to(other, saved[0][0], xml)
+    data.reset_to(other, saved[0][0], xml)
     for state, want in saved:
-        got = D.reset_to(other, state)
-        for k in D.LOW_DIM_KEYS:
+        got = data.reset_to(other, state)
+        for k in data.LOW_DIM_KEYS:
             np.testing.assert_allclose(got[k], want[k], atol=1e-6, rtol=0, err_msg=f"{name} {k}")
 
 
