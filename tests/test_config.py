@@ -127,10 +127,11 @@ def test_the_checker_finds_a_second_copy():
     try:
         with open(path, "w") as f:
             f.write(src)
-        found = {(name, value) for _, _, name, value in places([path])}
+        found = [(name, value) for _, _, name, value in places([path])]
     finally:
         os.remove(path)
-    assert {("n", 10), ("modes", 10), ("cycles", 4), ("ratio", 0.5), ("beta_max", 1.0)} <= found
+    for want in [("n", 10), ("modes", 10), ("cycles", 4), ("ratio", 0.5), ("beta_max", 1.0)]:
+        assert want in found, want
 
 
 def test_the_scales_are_overrides_of_the_chapter_defaults():
@@ -181,6 +182,7 @@ def test_a_chapter_flag_on_the_command_line_reaches_the_built_model(coffee_file,
     subgoals.label(path, subgoals.Args())                                                    # leave the shared file as it was
 
 
+@pytest.mark.slow
 def test_unknown_names_exit_2_with_one_line():
     for script, args, says in [("05_train.py", ["--policy", "visual-3"], "unknown subgoal definition 'visual-3'"),
                                ("06_eval.py", ["--task", "espresso"], "unknown task 'espresso'"),
@@ -193,11 +195,12 @@ def test_unknown_names_exit_2_with_one_line():
         assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], (script, lines)
 
 
+@pytest.mark.slow
 def test_a_bug_inside_training_keeps_its_traceback(coffee_file, tmp_path):
     """A KeyError in the planner's loss is a bug, not a user's mistake: the traceback shows."""
     path, _ = coffee_file
     code = ("import importlib, runpy, sys\n"
-            "C = importlib.import_module('03_cvae')\n"
+            "cvae = importlib.import_module('03_cvae')\n"
             "def broken(*a): return {}['kl']\n"
             "cvae.kl_single_sample = broken\n"
             "sys.argv = ['05_train.py'] + sys.argv[1:]\n"
@@ -207,3 +210,19 @@ def test_a_bug_inside_training_keeps_its_traceback(coffee_file, tmp_path):
     assert r.returncode == 1
     assert "Traceback (most recent call last)" in r.stderr and "KeyError: 'kl'" in r.stderr
     assert "in broken" in r.stderr and "error: 'kl'" not in r.stderr
+
+
+def test_the_repository_cites_only_its_own_design_notes():
+    """Code and README cite docs/*.md files that exist; nothing outside docs/ cites a file
+    a student who clones the repository does not have."""
+    import re
+    files = [f for f in glob.glob(os.path.join(ROOT, "**", "*.*"), recursive=True)
+             if f.endswith((".py", ".md")) and os.sep + "docs" + os.sep not in f and os.sep + "." not in f]
+    cited = set()
+    for f in files:
+        text = open(f, encoding="utf-8").read()
+        assert "DESIGN" + ".md" not in text, f        # the working contract outside the repository
+        cited |= set(re.findall(r"docs/([\w-]+\.md)", text))
+    assert {"subgoals.md", "evaluation.md", "data.md", "scales.md", "names.md"} <= cited
+    for name in cited:
+        assert os.path.exists(os.path.join(ROOT, "docs", name)), name

@@ -124,6 +124,7 @@ def test_normalization_stats(data):
     np.testing.assert_allclose(st["k"]["std"], [np.sqrt(8 / 3), 0.1])  # constant dim floored
 
 
+@pytest.mark.slow
 def test_replay_reproduces_stored_observations(data, coffee_file):
     path, _ = coffee_file
     with data.open_dataset(path) as f:
@@ -137,6 +138,7 @@ def test_replay_reproduces_stored_observations(data, coffee_file):
                     np.testing.assert_allclose(o[k], d["obs"][k][t], atol=1e-6, rtol=0, err_msg=f"{name} {k} t={t}")
 
 
+@pytest.mark.slow
 def test_coffee_object_vector_layout(data, coffee_file):
     """57 values as MimicGen's Coffee; the relative position is the eef-frame position."""
     from robosuite.utils.transform_utils import quat2mat
@@ -154,6 +156,7 @@ def run_cli(*args):
                           capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
 
 
+@pytest.mark.slow
 def test_errors_are_one_clear_sentence(data, tmp_path):
     with pytest.raises(data.UserError, match="collect"):
         data.open_dataset(str(tmp_path / "missing.hdf5"))
@@ -178,6 +181,7 @@ def test_errors_are_one_clear_sentence(data, tmp_path):
     assert r.returncode == 2 and "unknown task" in r.stderr
 
 
+@pytest.mark.slow
 def test_collect_cli_workers_match_in_process(data, tmp_path):
     out = str(tmp_path / "t.hdf5")
     r = run_cli("collect", "--task", "threading", "--n", "2", "--workers", "2", "--out", out)
@@ -190,6 +194,7 @@ def test_collect_cli_workers_match_in_process(data, tmp_path):
         np.testing.assert_array_equal(data.load_demo(f, "demo_0")["actions"], ep["actions"])
 
 
+@pytest.mark.slow
 def test_image_observations(data):
     import tasks
     env = tasks.make("threading", use_camera_obs=True, camera_size=84)
@@ -211,6 +216,7 @@ def test_signals_keep_plan_order(data, tmp_path):
     assert list(d["signals"]) == ["insert_2", "grasp_1"] and d["plan"] == ep["plan"]
 
 
+@pytest.mark.slow
 def test_two_camera_envs_in_one_process_render_their_own_frames():
     """A second env's GL context must not steal the first one's frames."""
     import tasks

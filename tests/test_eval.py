@@ -24,6 +24,7 @@ def tiny_run(coffee_file, tmp_path_factory):
     return os.path.join(run, "checkpoint.pt")
 
 
+@pytest.mark.slow
 def test_rollouts_do_not_depend_on_worker_count(tiny_run):
     jobs = [(0, 0), (0, 1), (1, 0)]
     one = evaluation.run_rollouts(tiny_run, "coffee", jobs, 1, 0.1, "1 worker", horizon=40)
@@ -58,6 +59,7 @@ def test_fluctuation_count_by_hand():
     assert evaluation.fluctuations(dual, eta=0.1) == 2                             # t=1 (second), t=2 (first)
 
 
+@pytest.mark.slow
 def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     os.makedirs("runs/coffee/state/pds-l1")
@@ -82,6 +84,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
     assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
 
 
+@pytest.mark.slow
 def test_clear_errors(tmp_path):
     r = subprocess.run([sys.executable, "06_eval.py", "--policy", "visual-3"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "unknown subgoal definition 'visual-3'" in r.stderr
@@ -91,6 +94,7 @@ def test_clear_errors(tmp_path):
         evaluation.table(evaluation.Table(results=str(tmp_path / "empty")))
 
 
+@pytest.mark.slow
 def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
     import imageio
     evaluation.write_videos(evaluation.at_scale("course", policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
@@ -108,6 +112,7 @@ def test_fluctuation_summary_by_hand():
     assert "50% less than" in evaluation.fluctuation_summary([cell("time-1", 1), cell("pds-t2", 2)])
 
 
+@pytest.mark.slow
 def test_expert_run_keeps_the_run_or_only_its_goal():
     """The goal a rollout gets is the last frame of the run the figure draws: same seed, same
     states; the kept run is one observation per expert step plus the initial one."""

@@ -111,6 +111,7 @@ def params(path):
     return {f"{m}.{k}": v for m, sd in ck["models"].items() for k, v in sd.items()}, ck
 
 
+@pytest.mark.slow
 def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp_path):
     path, _ = coffee_file
     common = ["--task", "coffee", "--policy", "pds-l1", "--dataset", path, "--steps", "30",
@@ -139,7 +140,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     # rerunning without --resume on a finished run is a no-op; on an unfinished one, a clear error
     assert "complete" in run_train(*common, "--run", str(tmp_path / "a")).stdout
     # a fresh process loads the checkpoint and acts exactly as this one does
-    code = ("import importlib, torch, numpy as np, sys; T = importlib.import_module('05_train');"
+    code = ("import importlib, torch, numpy as np, sys; training = importlib.import_module('05_train');"
             "ag = training.Agent(sys.argv[1]); import h5py;"
             "f = h5py.File(sys.argv[2]); o = {k: f['data/demo_0/obs'][k][5] for k in f['data/demo_0/obs']};"
             "g = {k: f['data/demo_0/obs'][k][-1] for k in f['data/demo_0/obs']};"
@@ -159,6 +160,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     np.testing.assert_allclose(eval(out.stdout.strip().splitlines()[-1]), act, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     r = run_train("--policy", "time-3", "--run", str(tmp_path / "x"))
     assert r.returncode == 2 and "unknown subgoal definition 'time-3'" in r.stderr
@@ -167,6 +169,7 @@ def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     assert training.resolve(training.Args(policy="PDS-l1", task="Coffee_D0")) == training.Args(policy="pds-l1", task="coffee")
 
 
+@pytest.mark.slow
 def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
     """Synthetic frames: 02 labels with a (3-step) VIP embedder and keeps its weights; a
     2-step image run of 05 initialises the planner's shared encoder from them; the
@@ -228,6 +231,7 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
     assert min(np.abs(a - m.numpy()).max() for m in mu[0, -1].detach()) < 1e-3   # one of the last step's modes
 
 
+@pytest.mark.slow
 def test_planner_and_policy_chapters_run_standalone(coffee_file):
     subgoals = importlib.import_module("02_subgoals")
     path, _ = coffee_file

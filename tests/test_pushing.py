@@ -20,6 +20,7 @@ def tiny(tmp_path_factory):
     return args, text
 
 
+@pytest.mark.slow
 def test_tiny_study_writes_table_ii_from_its_trials(tiny):
     args, text = tiny
     recs = {r["policy"]: r for r in evaluation.load_cells(args.results)}
@@ -43,6 +44,7 @@ def test_tiny_study_writes_table_ii_from_its_trials(tiny):
         assert len(f["mask/train"]) == 2 and len(f["mask/valid"]) == 0
 
 
+@pytest.mark.slow
 def test_rerun_does_nothing_and_the_table_command_reads_the_cache(tiny, monkeypatch):
     args, text = tiny
     boom = lambda *a, **k: pytest.fail("a cached study trained or ran trials again")
@@ -52,6 +54,7 @@ def test_rerun_does_nothing_and_the_table_command_reads_the_cache(tiny, monkeypa
     assert pushing.main(pushing.Table(**vars(args))) == text
 
 
+@pytest.mark.slow
 def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
     args, _ = tiny
     calls = []
@@ -64,6 +67,7 @@ def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
     assert calls == [7] and rec["successes"] == 2 and rec["train_steps"] == 7
 
 
+@pytest.mark.slow
 def test_figure_shows_decoded_subgoals_beside_real_frames(tiny):
     args, _ = tiny
     data = pushing.dataset(pushing.resolve(args), "push1", "image")                     # 2 demos with frames
@@ -77,6 +81,7 @@ def test_figure_shows_decoded_subgoals_beside_real_frames(tiny):
     assert ck["args"]["obs"] == "image" and ck["args"]["policy"] == "pds-l1"
 
 
+@pytest.mark.slow
 def test_errors_say_what_to_do(tiny):
     args, _ = tiny
     with pytest.raises(pushing.UserError, match="not a pushing task"):
@@ -92,6 +97,7 @@ def test_errors_say_what_to_do(tiny):
         pushing.table(pushing.resolve(empty))
 
 
+@pytest.mark.slow
 def test_a_run_longer_than_asked_is_an_error_not_a_silent_mismatch(tiny):
     args, _ = tiny
     shorter = dataclasses.replace(pushing.resolve(args), steps=3, results=args.results + "_short")

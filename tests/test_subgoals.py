@@ -167,6 +167,7 @@ def test_subgoal_variance_matches_a_direct_computation():
     assert subgoals.subgoal_variance(groups, values, idx) == pytest.approx(np.var([3.0, 6.0, 9.0]))
 
 
+@pytest.mark.slow
 def test_cli_label_variance_plot(data, tmp_path):
     path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
     run = lambda *a: subprocess.run([sys.executable, os.path.join(ROOT, "02_subgoals.py"), *a], cwd=ROOT,

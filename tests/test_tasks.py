@@ -8,6 +8,7 @@ import pytest
 import tasks
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", tasks.names())
 def test_expert_succeeds_and_plan_fires_in_order(data, name):
     env = None
@@ -183,12 +184,14 @@ def test_coffee_preparation_needs_mug_and_coffee():
     assert env.mug_on_base() and env._check_success()
 
 
+@pytest.mark.slow
 def test_contact_sheet(tmp_path):
     from tasks.contact_sheet import contact_sheet
     out, ok = contact_sheet("threading", str(tmp_path / "t.png"))
     assert ok and os.path.getsize(out) > 10_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", tasks.names())
 def test_replay_reproduces_observation_every_task(data, name):
     """Stored state + model_file -> the stored low-dim observation, in a fresh env."""
