@@ -64,6 +64,8 @@ class Args:
     """VIP embedder Adam learning rate"""
     vip_gamma: float = 0.98
     """VIP discount gamma (Ma et al. 2023)"""
+    seed: int = 0
+    """seed of visual-II's K-means and of the VIP embedder's training (not the policy's training seed)"""
 
 
 @dataclass
@@ -72,8 +74,6 @@ class Label:
     dataset: data.DatasetPath
     """dataset path (robomimic / MimicGen layout); a state-only file labels in seconds"""
     subgoals: Annotated[Args, tyro.conf.OmitArgPrefixes] = field(default_factory=Args)   # --n, not --subgoals.n
-    seed: int = 0
-    """seed for K-means and VIP training"""
     device: str = "cpu"
     """cpu | cuda"""
 
@@ -243,13 +243,13 @@ def vip_loss(phi_0, phi_t, phi_t1, phi_g, gamma, r=-1.0):
     return term1 + term2
 
 
-def train_vip(frames, cfg, seed=0, device="cpu"):
+def train_vip(frames, cfg, device="cpu"):
     """Train a FrameEncoder with the VIP objective on the dataset's own agentview frames
     (cfg: this chapter's Args). Each sample: one demo, a start s, a step t in [s, e), t+1,
     and an end e > t (docs/subgoals.md).
     DEVIATION: VIP's official weights (ResNet-50 on Ego4D) cannot be downloaded here."""
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
     enc = FrameEncoder(cfg.vip_dim).to(device)
     opt = torch.optim.Adam(enc.parameters(), lr=cfg.vip_lr)
     names = list(frames)
@@ -285,7 +285,7 @@ def state_features(demos):
             for n, d in demos.items()}
 
 
-def embeddings(demos, dataset, cfg, has_images, seed=0, device="cpu"):
+def embeddings(demos, dataset, cfg, has_images, device="cpu"):
     """Per-demo frame embeddings for UVD and visual-II, by the chosen embedder."""
     kind = ("vip" if has_images else "state") if cfg.embedder == "auto" else cfg.embedder
     if kind == "state":
@@ -294,7 +294,7 @@ def embeddings(demos, dataset, cfg, has_images, seed=0, device="cpu"):
         raise data.UserError(f"embedder {kind!r} needs agentview frames; collect with --images or use --embedder state.")
     frames = {n: d["obs"]["agentview_image"] for n, d in demos.items()}
     if kind == "vip":
-        enc = train_vip(frames, cfg, seed, device)
+        enc = train_vip(frames, cfg, device)
         # kept for 03_cvae.py, whose image encoder it can initialise (Sec. IV-B: VIP features)
         torch.save(enc.state_dict(), vip_weights_path(dataset))
     else:
@@ -315,15 +315,15 @@ def vip_weights_path(dataset):
     return os.path.splitext(dataset)[0] + ".vip.pt"
 
 
-def fingerprint(dataset, cfg, seed):
+def fingerprint(dataset, cfg):
     st = os.stat(dataset)
-    return json.dumps({"size": st.st_size, "mtime": int(st.st_mtime), **vars(cfg), "seed": seed})
+    return json.dumps({"size": st.st_size, "mtime": int(st.st_mtime), **vars(cfg)})
 
 
-def label_all(demos, dataset, cfg, has_images, seed=0, device="cpu"):
+def label_all(demos, dataset, cfg, has_images, device="cpu"):
     """{definition: {demo: idx}} for every single definition (a dual policy stacks two of
     them, see `parts`), with the UVD subgoals, the embedder's name and the embeddings."""
-    emb, kind = embeddings(demos, dataset, cfg, has_images, seed, device)
+    emb, kind = embeddings(demos, dataset, cfg, has_images, device)
     out = {"goal": {}, "time-1": {}, "time-2": {}, "language-1": {}, "visual-1": {}}
     uvd_points = {}
     for n, d in demos.items():
@@ -334,17 +334,17 @@ def label_all(demos, dataset, cfg, has_images, seed=0, device="cpu"):
         out["language-1"][n] = language_1(T, d["signals"], ordered=d.get("plan") is not None)
         uvd_points[n] = uvd(emb[n], cfg.uvd_gamma, cfg.min_interval)
         out["visual-1"][n] = from_boundaries(T, uvd_points[n])
-    out["visual-2"] = visual_2(emb, uvd_points, cfg.delta, seed)
+    out["visual-2"] = visual_2(emb, uvd_points, cfg.delta, cfg.seed)
     return out, uvd_points, kind, emb
 
 
-def label(dataset, cfg, seed=0, device="cpu"):
+def label(dataset, cfg, device="cpu"):
     """Write every definition's indices (cfg: this chapter's Args) to the sidecar; a no-op
     when it is up to date, a relabel when the dataset or any parameter changed."""
     with data.open_dataset(dataset) as f:   # a missing or malformed dataset fails here, clearly
         has_images = "agentview_image" in f["data"][data.check_layout(f)[0]]["obs"]
     path = sidecar_path(dataset)
-    fp = fingerprint(dataset, cfg, seed)
+    fp = fingerprint(dataset, cfg)
     if os.path.exists(path):
         with h5py.File(path, "r") as f:
             if f.attrs.get("fingerprint") == fp:
@@ -352,7 +352,7 @@ def label(dataset, cfg, seed=0, device="cpu"):
                 return path
         print(f"{path} was made from another dataset or other parameters: labelling again")
     demos = data.load_demos(dataset, ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else []), "all")
-    labels, uvd_points, kind, emb = label_all(demos, dataset, cfg, has_images, seed, device)
+    labels, uvd_points, kind, emb = label_all(demos, dataset, cfg, has_images, device)
     tmp = path + ".partial"
     with h5py.File(tmp, "w") as f:
         f.attrs["fingerprint"] = fp
@@ -492,7 +492,7 @@ def plot_timeline(dataset, demo=0):
 
 def main(args):
     if isinstance(args, Label):
-        return label(args.dataset, args.subgoals, args.seed, args.device)
+        return label(args.dataset, args.subgoals, args.device)
     return variance(args.dataset, args.eps) if isinstance(args, Variance) else plot_timeline(args.dataset, args.demo)
 
 

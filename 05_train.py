@@ -153,7 +153,7 @@ def prepare(args):
         name = data.env_args(f).get("task") or data.env_args(f)["env_name"]
         if tasks.resolve(name) != args.task:
             raise UserError(f"{args.dataset} holds {name}, not {args.task}; pass --dataset or --task to match.")
-    subgoals.label(args.dataset, args.subgoals, args.seed, args.device)   # a no-op when up to date
+    subgoals.label(args.dataset, args.subgoals, args.device)   # a no-op when up to date
 
 
 # ============================================================================ 3. Training arrays
