@@ -22,20 +22,20 @@ Run
 Imports tasks/ (its UserError, re-exported here); imported by 02_subgoals.py and later
 chapters (`data = importlib.import_module("01_data")`).
 """
-import inspect
+import glob
 import json
 import multiprocessing as mp
 import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Annotated
 
 import h5py
 import numpy as np
-import tyro
 from tqdm import tqdm
 
+import artifacts
+import cli
 import tasks
 from tasks import UserError
 
@@ -43,7 +43,6 @@ LOW_DIM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "obj
 IMAGE_KEYS = ["agentview_image", "robot0_eye_in_hand_image"]
 SUITE_VERSION = "pds-tasks-0.1 (robosuite 1.5 re-creation of MimicGen D0)"
 STD_FLOOR = 0.1   # observation normaliser's smallest std (docs/environment.md: why a floor)
-DatasetPath = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="DATASET")]   # a command's first word
 
 
 @dataclass
@@ -51,30 +50,32 @@ class Args:
     """`collect`: run a task's scripted expert and write the episodes in MimicGen's layout."""
     task: str = "coffee"
     """task name (docs/names.md)"""
-    n: int = 200
+    n: cli.Count = 200
     """successful demos to collect (MimicGen keeps generating until it has n)"""
     images: bool = False
     """also store 84x84 agentview and eye-in-hand frames"""
-    workers: int = 1
+    workers: cli.Count = 1
     """worker processes for collection"""
-    seed: int = 0
+    seed: cli.Natural = 0
     """episode i uses seed (seed, i): the same file whatever the worker count"""
     keep_failures: bool = False
     """also write failed episodes (attr success=0, listed in mask/failed)"""
-    noise: float = 0.05
+    noise: cli.NonNegative = 0.05
     """Gaussian action noise on the arm dimensions (MimicGen's default action_noise)"""
-    camera_size: int = 84
+    camera_size: cli.Count = 84
     """image side in pixels"""
-    valid_frac: float = 0.1
+    valid_frac: cli.NonNegative = 0.1
     """fraction of successful demos in mask/valid"""
     out: str = ""
     """output path; default data/<task>.hdf5 (data/<task>_image.hdf5 with --images)"""
+    overwrite: bool = False
+    """replace an existing file; what was built on the old one (subgoal labels, VIP weights) is moved aside"""
 
 
 @dataclass
 class Info:
     """`info`: summarise a dataset (DATASET: its path) and check its layout."""
-    file: DatasetPath
+    file: cli.DatasetPath
 
 
 # ============================================================================ 1. Layout
@@ -297,8 +298,9 @@ def _worker_episode(job):
     return ep
 
 
-def collect(args):
-    """Run episodes (seed, 0), (seed, 1), ... until `n` succeed; write them to one file."""
+def collect(args, exist_ok=False):
+    """Run episodes (seed, 0), (seed, 1), ... until `n` succeed; write them to one file.
+    exist_ok: a file that another process finished meanwhile is kept (05's `prepare`)."""
     Env, _ = tasks.get(args.task)  # unknown task -> clear error before anything starts
     out = args.out or os.path.join("data", f"{args.task}{'_image' if args.images else ''}.hdf5")
     env_args_ = Env.env_args_static(args.images, args.camera_size)
@@ -333,9 +335,26 @@ def collect(args):
             print(f"warning: only {kept} of {args.n} demos succeeded in {finished} episodes", file=sys.stderr)
 
     t0 = time.time()
-    write_dataset(out, episodes(), env_args_, args.valid_frac, args.seed)
+    with artifacts.locked(out):              # a second collect of the same file waits, then refuses
+        if os.path.exists(out) and exist_ok:
+            return out
+        if os.path.exists(out) and not args.overwrite:
+            raise UserError(f"{out} exists; pass --overwrite to replace it (the labels and VIP weights built on "
+                            f"it are moved aside, runs and records built on it become stale), or another --out.")
+        if os.path.exists(out):
+            retire(out)
+        write_dataset(out, episodes(), env_args_, args.valid_frac, args.seed)
     print(f"wrote {out} in {time.time() - t0:.0f} s")
     return out
+
+
+def retire(path):
+    """Before a dataset is replaced: move it, and what was built beside it (02's labels, VIP
+    weights, plots: `<stem>.*`), aside, never deleted. Checkpoints and result records carry
+    the old file's fingerprint, so they are stale now and get rebuilt."""
+    for p in sorted(glob.glob(glob.escape(os.path.splitext(path)[0]) + ".*")):
+        if not p.endswith(".lock") and ".retired-" not in p and ".corrupt-" not in p:
+            print(f"moved {p} aside to {artifacts.set_aside(p, 'retired')}")
 
 
 # ============================================================================ 4. Training data
@@ -348,6 +367,12 @@ def normalization_stats(demos, keys, std_floor=STD_FLOOR):
         x = np.concatenate([d["obs"][k].reshape(len(d["actions"]), -1) for d in demos.values()])
         stats[k] = {"mean": x.mean(0), "std": np.maximum(x.std(0), std_floor)}
     return stats
+
+
+def state_features(demos, keys=("robot0_eef_pos", "object")):
+    """Normalised eef position + object vector per demo (02's `state` embedder and variance space)."""
+    st = normalization_stats(demos, keys)
+    return {n: np.concatenate([(d["obs"][k] - st[k]["mean"]) / st[k]["std"] for k in keys], 1) for n, d in demos.items()}
 
 
 def obs_vector(obs, stats, keys):
@@ -450,7 +475,7 @@ def info(path):
             raise UserError(f"{path}: actions leave [-1, 1]; these are not normalised OSC deltas.")
 
 
-# ============================================================================ 7. Figures, command line
+# ============================================================================ 7. Figures
 def pyplot():
     """matplotlib's pyplot on the Agg backend: figures go to files, no display needed."""
     import matplotlib
@@ -467,34 +492,9 @@ def save_figure(fig, path, dpi=110, say=True):
     return path
 
 
-def cli(main, commands, default=None, defaults=None, argv=None):
-    """Every chapter's command line: tyro over a dataclass (CleanRL's convention: a field is
-    a flag, its docstring the --help), or over {word: dataclass}, the first word picking one
-    (else `default`). `defaults(cls, argv)` may give the instance the flags override (05's
-    scales); `--verbose` lets robosuite's log through. A UserError is one line on stderr and
-    exit 2; any other exception is a bug and keeps its traceback."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--verbose" in argv:
-        argv.remove("--verbose")
-        os.environ["PDS_VERBOSE"] = "1"                   # read by tasks' log filter, in workers too
-    commands, default = (commands, default) if isinstance(commands, dict) else ({None: commands}, None)
-    word = argv.pop(0) if argv and argv[0] in commands else default
-    script = os.path.basename(sys.argv[0])
-    about = inspect.cleandoc(commands[word].__doc__ or "") + "\n\n--verbose: robosuite's start-up log on the console too" + (
-        f"\n\ncommands: {' | '.join(commands)} (default {default}; `{script} WORD --help` for each)" if word else "")
-    try:
-        cls = commands[word]
-        args = tyro.cli(cls, args=argv, default=defaults(cls, argv) if defaults else None,
-                        prog=f"{script} {word}" if word else script, description=about)
-        return main(args)
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-
-
 def main(args):
     return info(args.file) if isinstance(args, Info) else collect(args)
 
 
 if __name__ == "__main__":
-    cli(main, {"collect": Args, "info": Info}, default="collect")
+    cli.run(main, {"collect": Args, "info": Info}, default="collect")

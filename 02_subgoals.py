@@ -35,6 +35,9 @@ import tyro
 from sklearn.cluster import KMeans
 from tqdm import tqdm
 
+import artifacts
+import cli
+
 data = importlib.import_module("01_data")
 
 
@@ -42,36 +45,36 @@ data = importlib.import_module("01_data")
 class Args:
     """The subgoal definitions' parameters, each the paper's (or its source's) default, once.
     05_train.py nests this as `--subgoals.*`."""
-    n: int = 10
+    n: cli.Count = 10
     """time-I step interval (Eq. 8: n = 10)"""
-    segments: int = 8
+    segments: cli.Count = 8
     """time-II: K equal segments per demo (Eq. 9); the paper does not give K"""
-    uvd_gamma: float = 0.08
+    uvd_gamma: cli.Positive = 0.08
     """UVD RBF kernel-regression bandwidth (UVD code default)"""
-    min_interval: int = 18
+    min_interval: cli.Count = 18
     """UVD minimum subgoal interval (UVD code default)"""
-    delta: int = 10
+    delta: cli.Natural = 10
     """visual-II minimum temporal gap between selected subgoals (Eq. 10)"""
     embedder: str = "auto"
     """vip (train on agentview frames) | state (normalised object state) | auto | a weights file"""
-    vip_steps: int = 1500
+    vip_steps: cli.Count = 1500
     """VIP embedder training steps (ours: the official weights cannot be downloaded)"""
-    vip_batch: int = 24
+    vip_batch: cli.Count = 24
     """VIP embedder: (start, t, t+1, end) tuples per step"""
-    vip_dim: int = 32
+    vip_dim: cli.Count = 32
     """VIP embedding size (also the image planner's shared encoder, which starts from it)"""
-    vip_lr: float = 3e-4
+    vip_lr: cli.Positive = 3e-4
     """VIP embedder Adam learning rate"""
-    vip_gamma: float = 0.98
+    vip_gamma: cli.NonNegative = 0.98
     """VIP discount gamma (Ma et al. 2023)"""
-    seed: int = 0
+    seed: cli.Natural = 0
     """seed of visual-II's K-means and of the VIP embedder's training (not the policy's training seed)"""
 
 
 @dataclass
 class Label:
     """`label`: every definition's subgoal indices -> a sidecar HDF5 beside the dataset."""
-    dataset: data.DatasetPath
+    dataset: cli.DatasetPath
     """dataset path (robomimic / MimicGen layout); a state-only file labels in seconds"""
     subgoals: Annotated[Args, tyro.conf.OmitArgPrefixes] = field(default_factory=Args)   # --n, not --subgoals.n
     device: str = "cpu"
@@ -81,18 +84,16 @@ class Label:
 @dataclass
 class Variance:
     """`variance`: the subgoal variance of each definition (Eq. 3, reconstructed), table + bar plot."""
-    dataset: data.DatasetPath
-    """a labelled dataset"""
-    eps: float = 0.0
+    dataset: cli.DatasetPath
+    eps: cli.NonNegative = 0.0
     """grouping threshold in embedding space (0: the median nearest-neighbour distance)"""
 
 
 @dataclass
 class Plot:
     """`plot`: one demo's subgoal frames per definition, as a timeline PNG."""
-    dataset: data.DatasetPath
-    """a labelled dataset"""
-    demo: int = 0
+    dataset: cli.DatasetPath
+    demo: cli.Natural = 0
     """demo index"""
 
 
@@ -104,8 +105,7 @@ ALIASES = {"goal-cond.": "goal", "goal-conditioned": "goal", "time-i": "time-1",
 
 
 def canonical(name):
-    """Our spelling of a definition or policy name (the paper's are aliases). Called once,
-    where a name comes in from a user; everything after works on our spelling."""
+    """Our spelling of a definition or policy name (the paper's are aliases), made once, at the CLI."""
     key = ALIASES.get(name.strip().lower(), name.strip().lower())
     if key not in POLICIES:
         raise data.UserError(f"unknown subgoal definition {name!r}; choose one of: {', '.join(POLICIES)}.")
@@ -276,20 +276,11 @@ def embed_frames(enc, frames, device="cpu", chunk=256):
                            for i in range(0, len(frames), chunk)])
 
 
-def state_features(demos):
-    """Normalised low-dim state (eef position + object vector): the `state` embedder, and
-    the space in which the variance groups similar states."""
-    keys = ["robot0_eef_pos", "object"]
-    st = data.normalization_stats(demos, keys)
-    return {n: np.concatenate([(d["obs"][k] - st[k]["mean"]) / st[k]["std"] for k in keys], 1)
-            for n, d in demos.items()}
-
-
 def embeddings(demos, dataset, cfg, has_images, device="cpu"):
     """Per-demo frame embeddings for UVD and visual-II, by the chosen embedder."""
     kind = ("vip" if has_images else "state") if cfg.embedder == "auto" else cfg.embedder
     if kind == "state":
-        return state_features(demos), "state"
+        return data.state_features(demos), "state"
     if not has_images:
         raise data.UserError(f"embedder {kind!r} needs agentview frames; collect with --images or use --embedder state.")
     frames = {n: d["obs"]["agentview_image"] for n, d in demos.items()}
@@ -297,9 +288,9 @@ def embeddings(demos, dataset, cfg, has_images, device="cpu"):
         enc = train_vip(frames, cfg, device)
         # kept for 03_cvae.py, whose image encoder it can initialise (Sec. IV-B: VIP features)
         torch.save(enc.state_dict(), vip_weights_path(dataset))
+    elif not os.path.exists(kind):
+        raise data.UserError(f"no embedder weights at {kind}; pass vip, state, auto or a FrameEncoder state_dict file.")
     else:
-        if not os.path.exists(kind):
-            raise data.UserError(f"no embedder weights at {kind}; pass vip, state, auto or a FrameEncoder state_dict file.")
         enc = FrameEncoder(cfg.vip_dim)
         enc.load_state_dict(torch.load(kind, map_location="cpu"))
         enc = enc.to(device).eval()
@@ -316,21 +307,26 @@ def vip_weights_path(dataset):
 
 
 def fingerprint(dataset, cfg):
-    st = os.stat(dataset)
-    return json.dumps({"size": st.st_size, "mtime": int(st.st_mtime), **vars(cfg)})
+    """What the labels depend on: the dataset's content and every parameter of cfg."""
+    return {"dataset": artifacts.fingerprint(dataset), **vars(cfg)}
+
+
+def sidecar_fingerprint(path):
+    """The fingerprint a sidecar was made with (None: no sidecar); a corrupted one is moved aside."""
+    def reader(p):
+        with h5py.File(p, "r") as f:
+            return json.loads(f.attrs["fingerprint"])
+    return artifacts.read(path, reader, "subgoal sidecar")
 
 
 def label_all(demos, dataset, cfg, has_images, device="cpu"):
     """{definition: {demo: idx}} for every single definition (a dual policy stacks two of
     them, see `parts`), with the UVD subgoals, the embedder's name and the embeddings."""
     emb, kind = embeddings(demos, dataset, cfg, has_images, device)
-    out = {"goal": {}, "time-1": {}, "time-2": {}, "language-1": {}, "visual-1": {}}
-    uvd_points = {}
+    out, uvd_points = {c: {} for c in SINGLE}, {}
     for n, d in demos.items():
         T = len(d["actions"])
-        out["goal"][n] = goal(T)
-        out["time-1"][n] = time_1(T, cfg.n)
-        out["time-2"][n] = time_2(T, cfg.segments)
+        out["goal"][n], out["time-1"][n], out["time-2"][n] = goal(T), time_1(T, cfg.n), time_2(T, cfg.segments)
         out["language-1"][n] = language_1(T, d["signals"], ordered=d.get("plan") is not None)
         uvd_points[n] = uvd(emb[n], cfg.uvd_gamma, cfg.min_interval)
         out["visual-1"][n] = from_boundaries(T, uvd_points[n])
@@ -339,42 +335,46 @@ def label_all(demos, dataset, cfg, has_images, device="cpu"):
 
 
 def label(dataset, cfg, device="cpu"):
-    """Write every definition's indices (cfg: this chapter's Args) to the sidecar; a no-op
-    when it is up to date, a relabel when the dataset or any parameter changed."""
+    """Every definition's indices (cfg: this chapter's Args) -> the sidecar; relabels only if stale."""
     with data.open_dataset(dataset) as f:   # a missing or malformed dataset fails here, clearly
         has_images = "agentview_image" in f["data"][data.check_layout(f)[0]]["obs"]
     path = sidecar_path(dataset)
-    fp = fingerprint(dataset, cfg)
-    if os.path.exists(path):
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("fingerprint") == fp:
-                print(f"{path} is up to date")
-                return path
-        print(f"{path} was made from another dataset or other parameters: labelling again")
-    demos = data.load_demos(dataset, ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else []), "all")
-    labels, uvd_points, kind, emb = label_all(demos, dataset, cfg, has_images, device)
+    with artifacts.locked(path):       # a second labeller waits, then finds the labels up to date
+        fp = fingerprint(dataset, cfg)
+        old = sidecar_fingerprint(path)
+        if old == fp:
+            print(f"{path} is up to date")
+            return path
+        if old is not None:
+            print(f"{path} was made from another dataset or other parameters: labelling again")
+        demos = data.load_demos(dataset, ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else []),
+                                "all")
+        write_sidecar(path, fp, *label_all(demos, dataset, cfg, has_images, device))
+    return path
+
+
+def write_sidecar(path, fp, labels, uvd_points, kind, emb):
     tmp = path + ".partial"
     with h5py.File(tmp, "w") as f:
-        f.attrs["fingerprint"] = fp
-        f.attrs["embedder"] = kind
-        for name, per_demo in labels.items():
-            for n, idx in per_demo.items():
-                f.create_dataset(f"idx/{name}/{n}", data=np.asarray(idx, np.int64))
-        for n, pts in uvd_points.items():
-            f.create_dataset(f"uvd_subgoals/{n}", data=np.asarray(pts, np.int64))
-        for n, e in emb.items():
-            f.create_dataset(f"embedding/{n}", data=np.asarray(e, np.float32))
+        f.attrs["fingerprint"], f.attrs["embedder"] = json.dumps(fp), kind
+        groups = [(f"idx/{c}", idx, np.int64) for c, idx in labels.items()]
+        for group, per_demo, dtype in groups + [("uvd_subgoals", uvd_points, np.int64), ("embedding", emb, np.float32)]:
+            for n, x in per_demo.items():
+                f.create_dataset(f"{group}/{n}", data=np.asarray(x, dtype))
     os.replace(tmp, path)
-    print(f"wrote {path} ({len(demos)} demos, embedder {kind})")
-    return path
+    print(f"wrote {path} ({len(emb)} demos, embedder {kind})")
 
 
 def load_labels(dataset, defs):
     """{demo: idx (T, len(defs))} for a list of single definitions, e.g. `parts(policy)`,
     from the sidecar (`label` writes it); column j is g_{defs[j]}."""
     path = sidecar_path(dataset)
-    if not os.path.exists(path):
+    made = sidecar_fingerprint(path)
+    if made is None:
         raise data.UserError(f"no subgoal labels at {path}; run `python 02_subgoals.py label {dataset}`.")
+    if made["dataset"] != artifacts.fingerprint(dataset):
+        raise data.UserError(f"{path} was labelled from another version of {dataset}; run "
+                             f"`python 02_subgoals.py label {dataset}` again (05_train.py relabels by itself).")
     with h5py.File(path, "r") as f:
         return {n: np.stack([f[f"idx/{c}/{n}"][()] for c in defs], 1)
                 if defs else np.zeros((len(f[f"idx/goal/{n}"]), 0), np.int64) for n in f["idx/goal"]}
@@ -418,7 +418,7 @@ def variance_values(demos):
             if k in next(iter(demos.values()))["obs"]}
     if len(cols) == 2:
         cols["both"] = {n: np.concatenate([cols["agentview"][n], cols["eye-in-hand"][n]], axis=2) for n in demos}
-    return cols or {"state": state_features(demos)}
+    return cols or {"state": data.state_features(demos)}
 
 
 def variance(dataset, eps=0.0):
@@ -497,4 +497,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    data.cli(main, {"label": Label, "variance": Variance, "plot": Plot}, default="label")
+    cli.run(main, {"label": Label, "variance": Variance, "plot": Plot}, default="label")

@@ -42,6 +42,8 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
+import cli
+
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
 
@@ -50,41 +52,41 @@ subgoals = importlib.import_module("02_subgoals")
 class Args:
     """The planner's architecture and loss, each the paper's (or robomimic's) default, once.
     05_train.py nests this as `--planner.*`."""
-    latent: int = 64
+    latent: cli.Count = 64
     """latent size of l_t (Sec. IV-B: 64 in all methods)"""
-    modes: int = 10
+    modes: cli.Count = 10
     """GMM prior modes (robomimic's default, learned weights)"""
-    hidden: tuple[int, ...] = (300, 400)
+    hidden: cli.Sizes = (300, 400)
     """MLP layer sizes of posterior, prior and decoder (robomimic's VAE defaults)"""
-    beta: float = 1.0
+    beta: cli.NonNegative = 1.0
     """maximum KL weight reached in each annealing cycle (Eq. 11)"""
-    cycles: int = 4
+    cycles: cli.Count = 4
     """cyclical annealing: number of cycles M (Fu et al. 2019)"""
-    ratio: float = 0.5
+    ratio: cli.Positive = 0.5
     """cyclical annealing: fraction R of each cycle spent ramping beta up (Fu et al. 2019)"""
-    sigma: float = 0.1
+    sigma: cli.Positive = 0.1
     """decoder standard deviation of the Gaussian likelihood (normalised units or pixels in [0, 1])"""
-    gan_weight: float = 0.0
+    gan_weight: cli.NonNegative = 0.0
     """patch-GAN weight on the decoded subgoal frames (image obs; 0 turns it off)"""
-    vip_weight: float = 1.0
+    vip_weight: cli.NonNegative = 1.0
     """VIP loss weight on the planner's frame embedding, for policies with a time-I subgoal (image obs)"""
 
 
 @dataclass
 class Run:
     """The planner alone on a labelled dataset (state observations): a short demonstration run."""
-    dataset: data.DatasetPath
+    dataset: cli.DatasetPath
     """labelled dataset (02_subgoals.py label writes the labels)"""
     defs: str = "pds-l1"
     """policy whose subgoals the planner learns (a dual one trains the shared-latent planner)"""
     planner: Annotated[Args, tyro.conf.OmitArgPrefixes] = field(default_factory=Args)
-    steps: int = 500
+    steps: cli.Count = 500
     """gradient steps"""
-    batch: int = 256
+    batch: cli.Count = 256
     """samples per step"""
-    lr: float = 1e-3
+    lr: cli.Positive = 1e-3
     """Adam learning rate"""
-    seed: int = 0
+    seed: cli.Natural = 0
     """seed for initialisation and batches"""
     device: str = "cpu"
     """cpu | cuda"""
@@ -305,4 +307,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    data.cli(main, Run)
+    cli.run(main, Run)

@@ -40,6 +40,8 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
+import cli
+
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
 
@@ -50,37 +52,37 @@ PROPRIO_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
 class Args:
     """The action policy's architecture, each robomimic's BC-RNN-GMM default (the paper's
     policy), once. 05_train.py nests this as `--policy-net.*`."""
-    hidden: int = 400
+    hidden: cli.Count = 400
     """LSTM hidden size, state observations (robomimic BC-RNN)"""
-    image_hidden: int = 1000
+    image_hidden: cli.Count = 1000
     """LSTM hidden size, image observations (robomimic BC-RNN)"""
-    layers: int = 2
+    layers: cli.Count = 2
     """LSTM layers (robomimic BC-RNN)"""
-    modes: int = 5
+    modes: cli.Count = 5
     """GMM modes (robomimic BC-RNN-GMM)"""
-    seq_len: int = 10
+    seq_len: cli.Count = 10
     """training window length; the LSTM state is reset this often at rollout (robomimic)"""
-    min_std: float = 1e-4
+    min_std: cli.NonNegative = 1e-4
     """floor added to each softplus std of the GMM (robomimic's min_std)"""
-    eval_std: float = 1e-4
+    eval_std: cli.NonNegative = 1e-4
     """std of the chosen mode at rollout (robomimic's low-noise evaluation)"""
-    image_feat: int = 64
+    image_feat: cli.Count = 64
     """features per camera from each frame encoder (image observations)"""
 
 
 @dataclass
 class Run:
     """Behaviour cloning of the goal-conditioned baseline on a dataset: a short demonstration run."""
-    dataset: data.DatasetPath
+    dataset: cli.DatasetPath
     """dataset to clone (state observations)"""
     policy_net: Annotated[Args, tyro.conf.OmitArgPrefixes] = field(default_factory=Args)
-    steps: int = 300
+    steps: cli.Count = 300
     """gradient steps"""
-    batch: int = 64
+    batch: cli.Count = 64
     """windows per step (05_train.py trains with robomimic's 100)"""
-    lr: float = 1e-3
+    lr: cli.Positive = 1e-3
     """Adam learning rate (higher than robomimic's 1e-4, so a short run shows the fall)"""
-    seed: int = 0
+    seed: cli.Natural = 0
     """seed"""
     device: str = "cpu"
     """cpu | cuda"""
@@ -233,4 +235,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    data.cli(main, Run)
+    cli.run(main, Run)

@@ -42,6 +42,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+import artifacts
+import cli
 import tasks
 
 data = importlib.import_module("01_data")
@@ -64,15 +66,15 @@ class Args:
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too)"""
     scale: str = "paper"
     """course (a 2-core laptop; the command line's default) | paper (the paper's sizes: this dataclass's defaults)"""
-    steps: int = 100_000
+    steps: cli.Count = 100_000
     """gradient steps"""
-    demos: int = 1000
+    demos: cli.Count = 1000
     """demos to collect when the dataset is missing (Sec. V-A: MimicGen's 1000)"""
-    batch: int = 100
+    batch: cli.Count = 100
     """windows per step, state observations (robomimic)"""
-    image_batch: int = 16
+    image_batch: cli.Count = 16
     """windows per step, image observations"""
-    lr: float = 1e-4
+    lr: cli.Positive = 1e-4
     """Adam learning rate (robomimic)"""
     dataset: str = ""
     """dataset path (default data/<task>.hdf5, data/<task>_image.hdf5 for images)"""
@@ -80,17 +82,17 @@ class Args:
     """run folder (default runs/<task>/<obs>/<policy>)"""
     resume: bool = False
     """continue from the run folder's checkpoint"""
-    ckpt_every: int = 500
+    ckpt_every: cli.Count = 500
     """steps between checkpoints"""
-    log_every: int = 50
+    log_every: cli.Count = 50
     """steps between rows of losses.csv"""
-    workers: int = 2
+    workers: cli.Count = 2
     """worker processes when the dataset has to be collected"""
-    seed: int = 0
+    seed: cli.Natural = 0
     """seed for initialisation, batches and collection"""
     device: str = "cpu"
     """cpu | cuda"""
-    kill_at: int = 0
+    kill_at: cli.Natural = 0
     """testing aid: die abruptly (no clean-up) when this step starts; 0 never"""
     subgoals: SubgoalArgs = field(default_factory=SubgoalArgs)      # 02_subgoals.Args
     planner: PlannerArgs = field(default_factory=PlannerArgs)        # 03_cvae.Args
@@ -497,4 +499,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    data.cli(main, Args, defaults=scaled)
+    cli.run(main, Args, defaults=scaled)

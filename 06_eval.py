@@ -45,6 +45,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+import cli
+
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
 training = importlib.import_module("05_train")
@@ -55,19 +57,19 @@ UserError = data.UserError
 class Args(training.Args):
     """`eval` (the default): train the cell if needed (every flag of 05_train.py applies),
     then run its seeded rollouts; success mean +- std over seeds."""
-    seeds: int = 5
+    seeds: cli.Count = 5
     """evaluation seeds (Sec. V-D: 5)"""
-    rollouts: int = 100
+    rollouts: cli.Count = 100
     """rollouts per seed (Sec. V-D: 100)"""
-    workers: int = 0
+    workers: cli.Natural = 0
     """worker processes for rollouts and collection (0: all cores); results do not depend on it"""
-    horizon: int = 0
+    horizon: cli.Natural = 0
     """rollout horizon (0: the task's, MimicGen's eval horizon)"""
-    eta: float = 0.1
+    eta: cli.NonNegative = 0.1
     """fluctuation threshold on the drop in subgoal progress (reconstructed measure)"""
     sample: bool = False
     """sample l_t from the prior (mode by weight, then Gaussian) instead of its top mode's mean"""
-    video: int = 0
+    video: cli.Natural = 0
     """also write this many rollout videos (MP4) to results/videos"""
     results: str = "results"
     """results folder"""
@@ -461,4 +463,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    data.cli(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)
+    cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)

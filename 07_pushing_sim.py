@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import cli
+
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
 training = importlib.import_module("05_train")
@@ -55,15 +57,15 @@ class Args:
     """comma-separated pushing tasks (Task 1, Task 2)"""
     policies: str = "all"
     """comma-separated policies, or all (the ten of Table II)"""
-    demos: int = 20
+    demos: cli.Count = 20
     """demonstrations per task (Sec. V-F: 20)"""
-    trials: int = 20
+    trials: cli.Count = 20
     """test trials per policy and task (Sec. V-F: 20)"""
-    steps: int = 0
+    steps: cli.Natural = 0
     """gradient steps per policy (0: the study's default for --obs, see STEPS)"""
-    seed: int = 0
+    seed: cli.Natural = 0
     """seed of the demos, the training runs and the trials"""
-    workers: int = 0
+    workers: cli.Natural = 0
     """rollout and collection worker processes (0: all cores); results do not depend on it"""
     figure_policy: str = "visual-1"
     """figure: the image-based policy whose planner is shown (Fig. 5(d, e) shows visual-I)"""
@@ -295,4 +297,4 @@ def main(args):
 
 
 if __name__ == "__main__":
-    data.cli(main, {"study": Args, "table": Table, "figure": Figure}, default="study")
+    cli.run(main, {"study": Args, "table": Table, "figure": Figure}, default="study")

@@ -1,0 +1,82 @@
+"""Shared artifacts: the files one run writes and another builds on (datasets, subgoal
+sidecars, VIP weights, checkpoints, result records), kept safe.
+
+- `locked(path)`: one writer at a time. An exclusive fcntl lock on `<path>.lock`; a second
+  writer of the same file waits, saying whom it waits for, and then sees what the first one
+  wrote (so it can find the work done rather than redo or corrupt it).
+- `fingerprint(path)`: the file's content hash. A sidecar, a checkpoint and a record carry
+  the fingerprint of the dataset they were built from, so a replaced dataset makes them
+  stale whatever its size or modification time.
+- `set_aside(path, why)`: a corrupted or retired file is moved, never deleted, to
+  `<path>.<why>-<time>`, and the caller says where it went; `read(path, reader, what)` does
+  it for a file its reader cannot read, and names the file in a one-line error.
+
+Imported by 01_data.py and later chapters; imports the standard library and tasks' UserError.
+"""
+import contextlib
+import fcntl
+import hashlib
+import os
+import sys
+import time
+
+from tasks import UserError
+
+_HASHES = {}   # (path, size, mtime_ns) -> hash: a file is read once per process while unchanged
+
+
+@contextlib.contextmanager
+def locked(path):
+    """Hold an exclusive lock on `path` for the block. Not re-entrant: a process must not
+    lock the same path twice (flock locks belong to an open file, so it would wait on itself)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".lock", "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            who = f.read().strip() or "another process"
+            print(f"waiting for {who}, which is writing {path}", file=sys.stderr, flush=True)
+            fcntl.flock(f, fcntl.LOCK_EX)
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()}")
+        f.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def fingerprint(path):
+    """sha256 of the file's bytes, first 16 hex digits."""
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    if key not in _HASHES:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        _HASHES[key] = h.hexdigest()[:16]
+    return _HASHES[key]
+
+
+def set_aside(path, why):
+    """Move `path` to `<path>.<why>-<YYYYmmdd-HHMMSS>` and return the new name."""
+    new = f"{path}.{why}-{time.strftime('%Y%m%d-%H%M%S')}"
+    while os.path.exists(new):
+        new += "x"
+    os.replace(path, new)
+    return new
+
+
+def read(path, reader, what):
+    """reader(path), or None if there is no file. A file the reader cannot read is moved
+    aside and named in a UserError; a rerun rebuilds it."""
+    if not os.path.exists(path):
+        return None
+    try:
+        return reader(path)
+    except Exception as e:  # truncated, half-written or foreign: the reader's own error says which
+        raise UserError(f"{path} is not a readable {what} ({type(e).__name__}): moved aside to "
+                        f"{set_aside(path, 'corrupt')}; rerun to rebuild it.")

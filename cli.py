@@ -1,0 +1,92 @@
+"""The command line every chapter shares: tyro over its dataclass of arguments (CleanRL's
+convention: a field is a flag, its docstring line the --help), sub-commands, and the
+boundary checks.
+
+- `run(main, commands)`: parse, check, call `main(args)`. A `UserError` (bad input) prints
+  one line on stderr and exits 2; any other exception is a bug and keeps its traceback.
+- The number types: `Count` (an int >= 1), `Natural` (an int >= 0), `Positive` and
+  `NonNegative` floats, `Sizes` (layer sizes, each >= 1). A field declared with one is
+  checked where it comes in from the user, with a sentence naming the flag.
+- `--device cuda` on a machine without CUDA is refused in one line.
+
+Imports tasks/ (its UserError); imported by 01_data.py and later chapters.
+"""
+import dataclasses
+import inspect
+import os
+import sys
+import typing
+from typing import Annotated
+
+import tyro
+
+from tasks import UserError
+
+
+class AtLeast:
+    """Annotation marker: the number (or each number of a tuple) is >= lo, or > lo if strict."""
+
+    def __init__(self, lo, strict=False):
+        self.lo, self.strict = lo, strict
+
+    def ok(self, v):
+        return v > self.lo if self.strict else v >= self.lo
+
+    def __repr__(self):
+        return f"{'above' if self.strict else 'at least'} {self.lo}"
+
+
+Count = Annotated[int, AtLeast(1)]
+Natural = Annotated[int, AtLeast(0)]
+Positive = Annotated[float, AtLeast(0, strict=True)]
+NonNegative = Annotated[float, AtLeast(0)]
+Sizes = Annotated[tuple[int, ...], AtLeast(1)]
+DatasetPath = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="DATASET")]   # a command's first word
+
+
+def check_numbers(args, prefix="--"):
+    """Every marked field of a (nested) dataclass is in range, or one sentence names the flag."""
+    for name, hint in typing.get_type_hints(type(args), include_extras=True).items():
+        value, marks = getattr(args, name), getattr(hint, "__metadata__", ())
+        if dataclasses.is_dataclass(value):
+            folded = tyro.conf.OmitArgPrefixes in marks          # 02's `label --n`, not `--subgoals.n`
+            check_numbers(value, prefix if folded else f"{prefix}{name.replace('_', '-')}.")
+            continue
+        for mark in (m for m in marks if isinstance(m, AtLeast)):
+            values = value if isinstance(value, (tuple, list)) else [value]
+            if not values or not all(mark.ok(v) for v in values):
+                raise UserError(f"{prefix}{name.replace('_', '-')} must be {mark} (got {value}).")
+
+
+def check_device(args):
+    device = getattr(args, "device", "cpu")
+    if device.startswith("cuda"):
+        import torch
+        if not torch.cuda.is_available():
+            raise UserError(f"--device {device} asked for, but this machine has no CUDA device; use --device cpu.")
+
+
+def run(main, commands, default=None, defaults=None, argv=None):
+    """`commands`: a chapter's dataclass, or {word: dataclass}, the first word picking one
+    (else `default`). `defaults(cls, argv)` may give the instance the flags override (05's
+    scales); `--verbose` lets robosuite's log through."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--verbose" in argv:
+        argv.remove("--verbose")
+        os.environ["PDS_VERBOSE"] = "1"                   # read by tasks' log filter, in workers too
+    commands, default = (commands, default) if isinstance(commands, dict) else ({None: commands}, None)
+    word = argv.pop(0) if argv and argv[0] in commands else default
+    script = os.path.basename(sys.argv[0])
+    about = inspect.cleandoc(commands[word].__doc__ or "") + "\n\n--verbose: robosuite's start-up log on the console too"
+    if word:
+        about += f"\n\ncommands: {' | '.join(commands)} (default {default}; `{script} WORD --help` for each)"
+    try:
+        cls = commands[word]
+        args = tyro.cli(cls, args=argv, default=defaults(cls, argv) if defaults else None,
+                        prog=f"{script} {word}" if word else script, description=about)
+        check_numbers(args)
+        check_device(args)
+        return main(args)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
