@@ -32,7 +32,9 @@ Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eva
 """
 import csv
 import dataclasses
+import hashlib
 import importlib
+import json
 import os
 import signal
 import time
@@ -107,23 +109,11 @@ SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core l
 }
 
 
-def override(cfg, changes):
-    """dataclasses.replace, into nested dataclasses: override(a, {"planner": {"modes": 5}})."""
-    return dataclasses.replace(cfg, **{k: override(getattr(cfg, k), v) if isinstance(v, dict) else v
-                                       for k, v in changes.items()})
-
-
 def at_scale(scale, cls=None, **changes):
     """The configuration of a scale (cls: Args or a dataclass extending it, as 06's), then `changes`."""
     if scale not in SCALES:
         raise UserError(f"unknown scale {scale!r}; choose one of: {', '.join(SCALES)}.")
-    return override(override((cls or Args)(), SCALES[scale]), {"scale": scale, **changes})
-
-
-def from_dict(cls, d):
-    """A (nested) configuration back from its dataclasses.asdict form, as a checkpoint keeps it."""
-    return cls(**{f.name: from_dict(f.type, d[f.name]) if dataclasses.is_dataclass(f.type) else d[f.name]
-                  for f in dataclasses.fields(cls) if f.name in d})
+    return cli.override(cli.override((cls or Args)(), SCALES[scale]), {"scale": scale, **changes})
 
 
 def resolve(args):
@@ -134,10 +124,14 @@ def resolve(args):
 
 
 def with_paths(args):
-    """Default dataset and run paths (docs/names.md) where none was given."""
-    return dataclasses.replace(
-        args, dataset=args.dataset or os.path.join("data", f"{args.task}{'_image' if args.obs == 'image' else ''}.hdf5"),
-        run=args.run or os.path.join("runs", args.task, args.obs, args.policy))
+    """Default paths where none was given (docs/names.md): data/<task>[_image][_<scale>].hdf5 and
+    runs/<task>/<obs>/<scale>/<policy>, plus a hash of the configuration where it is not the scale's."""
+    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy), ("steps", "demos"))
+    mine = cli.outcome(args, ("steps", "demos"))
+    variant = "" if mine == base else "-" + hashlib.sha256(json.dumps(mine, sort_keys=True).encode()).hexdigest()[:8]
+    name = f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
+    return dataclasses.replace(args, dataset=args.dataset or os.path.join("data", f"{name}.hdf5"),
+                               run=args.run or os.path.join("runs", args.task, args.obs, args.scale, args.policy + variant))
 
 
 class TrainingError(UserError):
@@ -270,6 +264,7 @@ def save_checkpoint(path, models, opts, args, dims, stats, env_args, step, rng):
     """State_dicts and plain dicts only (loads with weights_only=True); written atomically.
     `args` is the whole nested configuration: `Agent` rebuilds the networks from it."""
     ckpt = {"step": step, "args": dataclasses.asdict(args), "dims": dims, "env_args": env_args,
+            "dataset_fingerprint": artifacts.fingerprint(args.dataset),
             "stats": {k: {"mean": v["mean"].tolist(), "std": v["std"].tolist()} for k, v in stats.items()},
             "models": {k: m.state_dict() for k, m in models.items() if m is not None},
             "opts": {k: o.state_dict() for k, o in opts.items()},
@@ -280,15 +275,13 @@ def save_checkpoint(path, models, opts, args, dims, stats, env_args, step, rng):
 
 
 def load_checkpoint(path, device="cpu"):
-    if not os.path.exists(path):
+    """A checkpoint, checked; a corrupted or outdated one is moved aside and named."""
+    ckpt = artifacts.read(path, lambda p: torch.load(p, map_location=device, weights_only=True), "checkpoint")
+    if ckpt is None:
         raise UserError(f"no checkpoint at {path}; train one with `python 05_train.py` (see --help).")
-    try:
-        ckpt = torch.load(path, map_location=device, weights_only=True)
-    except Exception as e:  # a truncated or foreign file
-        raise UserError(f"{path} is not a readable checkpoint ({type(e).__name__}); delete it and retrain.")
-    if "dims" not in ckpt:
-        raise UserError(f"{path} was written by an older version of 05_train.py (no nested configuration); "
-                        f"delete it and retrain.")
+    if "dataset_fingerprint" not in ckpt:
+        raise UserError(f"{path} was written by an older version of 05_train.py: moved aside to "
+                        f"{artifacts.set_aside(path, 'outdated')}; rerun to retrain.")
     ckpt["stats"] = {k: {"mean": np.array(v["mean"]), "std": np.array(v["std"])} for k, v in ckpt["stats"].items()}
     return ckpt
 
@@ -324,20 +317,43 @@ def plot_losses(csv_path, png_path):
 
 
 # ============================================================================ 6. Training loop
+def matching_checkpoint(args, path):
+    """The run folder's checkpoint if it is this configuration's; one trained on another
+    version of the dataset is stale (moved aside); one of another configuration is an error."""
+    if not os.path.exists(path):
+        return None
+    ck = load_checkpoint(path)
+    asked, had = cli.outcome(args, ("steps",)), cli.outcome(cli.from_dict(Args, ck["args"]), ("steps",))
+    diff = [f"{k} {had.get(k)!r} (asked {v!r})" for k, v in asked.items() if had.get(k) != v]
+    if diff:
+        raise TrainingError(f"{path} is another run: {', '.join(diff[:4])}; pass another --run, or leave --run "
+                            f"out (each configuration has its own default folder).")
+    if ck["dataset_fingerprint"] != artifacts.fingerprint(args.dataset):
+        print(f"{path} was trained on another version of {args.dataset}: moved aside to "
+              f"{artifacts.set_aside(path, 'stale')}; training anew")
+        return None
+    return ck
+
+
 def train(args):
-    """Train one configuration (canonical names; see `resolve`) to args.steps; returns the checkpoint path."""
+    """Train one configuration (canonical names; see `resolve`) to args.steps; returns the checkpoint path.
+    One trainer per run folder: a second one waits, then finds the run done (or resumes it)."""
     args = with_paths(args)
     os.makedirs(args.run, exist_ok=True)
     ckpt_path = os.path.join(args.run, "checkpoint.pt")
-    csv_path = os.path.join(args.run, "losses.csv")
-    ck = load_checkpoint(ckpt_path) if os.path.exists(ckpt_path) else None
+    with artifacts.locked(ckpt_path):
+        return train_locked(args, ckpt_path, os.path.join(args.run, "losses.csv"))
+
+
+def train_locked(args, ckpt_path, csv_path):
+    prepare(args)
+    ck = matching_checkpoint(args, ckpt_path)
     if ck is not None and ck["step"] >= args.steps:      # finished: nothing to do, with or without --resume
         print(f"{ckpt_path} is complete ({ck['step']} steps)")
         return ckpt_path
     if ck is not None and not args.resume:
         raise TrainingError(f"{ckpt_path} exists (step {ck['step']} of {args.steps}); pass --resume to continue "
                             f"it or choose another --run folder.")
-    prepare(args)
     torch.set_flush_denormal(True)   # tiny weights late in training make CPU math 2x slower otherwise
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
@@ -369,7 +385,7 @@ def train(args):
         torch.set_rng_state(ck["rng"]["torch"])
         start = ck["step"]
         print(f"resuming {ckpt_path} at step {start}")
-    keep_log(csv_path, start)
+    artifacts.rewind_log(csv_path, start)
     valid_starts = np.random.default_rng(12345).integers(len(valid["seq"]), size=batch_size) if valid else None
     save = lambda step: save_checkpoint(ckpt_path, models, opts, args, dims, stats, env_args, step, rng)
     t0 = time.time()
@@ -396,7 +412,7 @@ def train(args):
             if step % args.log_every == 0 or step == args.steps - 1:
                 row = {"step": step, "beta": beta, "time_s": round(time.time() - t0, 1),
                        **terms, "valid_nll": valid_nll(models, valid, valid_starts, args)}
-                write_log(csv_path, row)
+                artifacts.append_log(csv_path, row)
                 bar.set_postfix(nll=f"{row['policy_nll']:.2f}", **({"recon": f"{row['recon']:.1f}"} if "recon" in row else {}))
             if (step + 1) % args.ckpt_every == 0 or stop:
                 save(step + 1)
@@ -425,25 +441,6 @@ def valid_nll(models, valid, starts, args):
     return float(terms["policy_nll"])
 
 
-def keep_log(csv_path, start):
-    """On resume keep only the rows before the checkpoint's step (they are recomputed)."""
-    if os.path.exists(csv_path):
-        with open(csv_path) as f:
-            rows = [r for r in csv.DictReader(f) if int(r["step"]) < start]
-        os.remove(csv_path)
-        for r in rows:
-            write_log(csv_path, r)
-
-
-def write_log(csv_path, row):
-    new = not os.path.exists(csv_path)
-    with open(csv_path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(row))
-        if new:
-            w.writeheader()
-        w.writerow(row)
-
-
 # ============================================================================ 7. Agent
 class Agent:
     """A trained checkpoint as a policy: `reset(goal_obs)`, then `act(obs)` per step. The
@@ -453,7 +450,7 @@ class Agent:
     def __init__(self, ckpt_path, device="cpu", sample=False, decode=True):
         torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
         ck = load_checkpoint(ckpt_path, device)
-        self.args, self.stats, self.env_args = from_dict(Args, ck["args"]), ck["stats"], ck["env_args"]
+        self.args, self.stats, self.env_args = cli.from_dict(Args, ck["args"]), ck["stats"], ck["env_args"]
         self.parts, self.image = subgoals.parts(self.args.policy), self.args.obs == "image"
         self.device, self.sample, self.decode = device, sample, decode
         self.models = build_models(self.args, ck["dims"])

@@ -33,6 +33,7 @@ Imports 01_data.py, 02_subgoals.py, 05_train.py; imported by 07_pushing_sim.py.
 """
 import dataclasses
 import glob
+import hashlib
 import importlib
 import json
 import multiprocessing as mp
@@ -45,6 +46,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+import artifacts
 import cli
 
 data = importlib.import_module("01_data")
@@ -109,8 +111,16 @@ def commit():
         return "unknown"
 
 
-def cell_path(results, task, obs, policy, seed, scale):
-    return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__seed{seed}.json")
+def record_key(args, dataset, **extra):
+    """A cell's outcome-changing settings (all but its seed) and their short hash: 05's nested
+    configuration, the rollouts per seed, horizon, eta, the latent choice, the dataset's content."""
+    outcome = {**cli.outcome(args, ("seeds",)), **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
+    return outcome, hashlib.sha256(json.dumps(outcome, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def cell_path(results, task, obs, policy, scale, key, seed):
+    """One record per cell, settings and seed: a different setting never replaces a record."""
+    return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__{key}__seed{seed}.json")
 
 
 def write_json(path, obj):
@@ -124,12 +134,14 @@ def write_json(path, obj):
     return json.loads(text)
 
 
+def read_json(path):
+    with open(path) as f:
+        return json.load(f)
+
+
 def load_cells(results):
-    out = []
-    for p in sorted(glob.glob(os.path.join(results, "cells", "*.json"))):
-        with open(p) as f:
-            out.append(json.load(f))
-    return out
+    """Every record; a corrupted one is named and moved aside (a rerun of its cell redoes it)."""
+    return [artifacts.read(p, read_json, "result record") for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
 
 
 def summarise(records):
@@ -264,30 +276,29 @@ def train_args(args):
 def evaluate(args):
     """Train if needed, then evaluate every seed not yet in the store; returns the records.
     Names must be canonical (`training.resolve`); workers 0 means all cores."""
-    if args.seeds < 1 or args.rollouts < 1:
-        raise UserError(f"--seeds and --rollouts must be at least 1 (got {args.seeds}, {args.rollouts}).")
     args = dataclasses.replace(args, workers=args.workers or os.cpu_count() or 1)
     targs = train_args(args)
     ckpt = os.path.join(targs.run, "checkpoint.pt")
     training.train(targs)                  # a no-op when the checkpoint is complete
+    outcome, key = record_key(args, targs.dataset)
+    scale = args.scale + ("-sample" if args.sample else "")   # sampled latents: a row of their own
     records = []
     for seed in range(args.seeds):
-        scale = args.scale + ("-sample" if args.sample else "")   # sampled latents: a row of their own
-        path = cell_path(args.results, args.task, args.obs, args.policy, seed, scale)
-        if os.path.exists(path):
-            with open(path) as f:
-                rec = json.load(f)
-            if len(rec["rollouts"]) == args.rollouts:
-                records.append(rec)
-                continue
-        t0 = time.time()
-        outs = run_rollouts(ckpt, args.task, [(seed, i) for i in range(args.rollouts)], args.workers, args.eta,
-                            f"{args.policy} {args.task} seed {seed}", args.horizon, args.sample)
-        rec = {"task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
-               "commit": commit(), "args": dataclasses.asdict(args), "checkpoint": ckpt,
-               "success_rate": float(np.mean([o["success"] for o in outs])), "eta": args.eta,
-               "wall_s": round(time.time() - t0, 1), "rollouts": outs}
-        records.append(write_json(path, rec))
+        path = cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed)
+        with artifacts.locked(path):       # a second evaluator of this record waits, then reuses it
+            rec = artifacts.read(path, read_json, "result record")
+            if rec is not None and rec.get("outcome") != outcome:
+                raise UserError(f"{path} holds other settings than asked (a key collision); move it away and rerun.")
+            if rec is None:
+                t0 = time.time()
+                outs = run_rollouts(ckpt, args.task, [(seed, i) for i in range(args.rollouts)], args.workers,
+                                    args.eta, f"{args.policy} {args.task} seed {seed}", args.horizon, args.sample)
+                rec = write_json(path, {
+                    "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
+                    "key": key, "outcome": outcome, "commit": commit(), "args": dataclasses.asdict(args),
+                    "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
+                    "eta": args.eta, "wall_s": round(time.time() - t0, 1), "rollouts": outs})
+        records.append(rec)
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
           f"({args.seeds} seeds x {args.rollouts} rollouts)")
@@ -323,12 +334,16 @@ def table(args):
     if not cells:
         raise UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
     groups = {}
-    for c in cells:
-        groups.setdefault((c["task"], c["obs"], c["scale"]), {}).setdefault(c["policy"], []).append(c)
+    for c in cells:   # a row per task, obs, scale and settings: records of other settings never mix
+        same = json.dumps({k: v for k, v in c.get("outcome", {}).items() if k != "policy"}, sort_keys=True)
+        row = (c["task"], c["obs"], c["scale"], hashlib.sha256(same.encode()).hexdigest()[:6])
+        groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
+    several = {row[:3] for row in groups if sum(r[:3] == row[:3] for r in groups) > 1}
+    name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{f' [{v}]' if (t, o, sc) in several else ''}"
     cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
     grid = np.full((len(groups), len(cols)), np.nan)
-    for r, ((task, obs, scale), per) in enumerate(sorted(groups.items())):
+    for r, ((task, obs, scale, v), per) in enumerate(sorted(groups.items())):
         stats = [summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
         have = [j for j, s in enumerate(stats) if np.isfinite(s[0])]
         b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
@@ -341,14 +356,14 @@ def table(args):
             if w is not None and j == have[w]:
                 t = f"{t} (worst)"
             cells_txt.append(t)
-        lines.append(f"| {task}{'' if scale == 'course' else ' (' + scale + ')'} | {obs} | " + " | ".join(cells_txt) + " |")
+        lines.append(f"| {name(task, obs, scale, v)} | {obs} | " + " | ".join(cells_txt) + " |")
     lines.append("| average | | " + " | ".join(f"{np.nanmean(grid[:, j]):.2f}" for j in range(len(cols))) + " |")
     fl = fluctuation_summary(cells)
     text = "\n".join(lines) + "\n\n" + fl + "\n"
     os.makedirs(args.results, exist_ok=True)
     with open(os.path.join(args.results, "table.md"), "w") as f:
         f.write(text)
-    heatmap(grid, cols, [f"{t} {o}" for t, o, _ in sorted(groups)], os.path.join(args.results, "table.png"))
+    heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in sorted(groups)], os.path.join(args.results, "table.png"))
     print(text)
     return text
 

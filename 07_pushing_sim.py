@@ -30,13 +30,13 @@ Imports 01_data.py, 02_subgoals.py, 05_train.py, 06_eval.py; the last chapter.
 """
 import dataclasses
 import importlib
-import json
 import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+import artifacts
 import cli
 
 data = importlib.import_module("01_data")
@@ -140,40 +140,45 @@ def dataset(args, task, obs):
     return path
 
 
+def train_config(args, task, obs, policy):
+    """05's configuration of one policy's run in the study (its dataset collected if missing)."""
+    return training.at_scale("course", task=task, obs=obs, policy=policy, steps=steps(args, obs), demos=args.demos,
+                             dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs, policy),
+                             resume=True, workers=args.workers, seed=args.seed, device=args.device,
+                             subgoals=args.subgoals, planner=args.planner, policy_net=args.policy_net)
+
+
 def train_one(args, task, obs, policy):
     """Train (or finish, or reuse) one policy's run; returns its checkpoint path."""
-    targs = training.at_scale("course", task=task, obs=obs, policy=policy, steps=steps(args, obs), demos=args.demos,
-                              dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs, policy),
-                              resume=True, workers=args.workers, seed=args.seed, device=args.device,
-                              subgoals=args.subgoals, planner=args.planner, policy_net=args.policy_net)
-    return training.train(targs)
+    return training.train(train_config(args, task, obs, policy))
 
 
 def trials(args, task, obs, policy):
     """The policy's 20 seeded trials on a task: trained first if needed, cached as one
-    06_eval-style record (results/pushing/cells/...) tagged with the training steps."""
-    path = evaluation.cell_path(args.results, task, obs, policy, args.seed, "pushing")
-    if os.path.exists(path):
-        with open(path) as f:
-            rec = json.load(f)
-        if rec["train_steps"] == steps(args, obs) and len(rec["rollouts"]) == args.trials:
+    06_eval-style record (results/pushing/cells/...) keyed by every setting of the run."""
+    targs = train_config(args, task, obs, policy)
+    outcome, key = evaluation.record_key(targs, targs.dataset, trials=args.trials)
+    path = evaluation.cell_path(args.results, task, obs, policy, "pushing", key, args.seed)
+    with artifacts.locked(path):       # one writer per record; a second waits, then reuses it
+        rec = artifacts.read(path, evaluation.read_json, "result record")
+        if rec is not None and rec.get("outcome") == outcome:
             return rec
-    ckpt = train_one(args, task, obs, policy)
-    trained = training.load_checkpoint(ckpt)["step"]
-    if trained != steps(args, obs):   # a longer run is kept; a shorter one resumed
-        raise training.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
-                              f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
-    t0 = time.time()
-    outs = evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
-                          f"trials {policy} {task}")
-    rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing",
-           "train_steps": steps(args, obs), "demos": args.demos, "commit": evaluation.commit(), "args": dataclasses.asdict(args),
-           "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
-           "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
-           "rollouts": outs}
-    rec = evaluation.write_json(path, rec)
-    print(f"{policy:>10}  {task}  {obs}  {rec['successes']}/{args.trials}")
-    return rec
+        ckpt = train_one(args, task, obs, policy)
+        trained = training.load_checkpoint(ckpt)["step"]
+        if trained != steps(args, obs):   # a longer run is kept; a shorter one resumed
+            raise training.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
+                                         f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
+        t0 = time.time()
+        outs = evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
+                                       f"trials {policy} {task}")
+        rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing", "key": key,
+               "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": evaluation.commit(),
+               "args": dataclasses.asdict(args), "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
+               "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
+               "rollouts": outs}
+        rec = evaluation.write_json(path, rec)
+        print(f"{policy:>10}  {task}  {obs}  {rec['successes']}/{args.trials}")
+        return rec
 
 
 def study(args):

@@ -10,10 +10,13 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
 - `set_aside(path, why)`: a corrupted or retired file is moved, never deleted, to
   `<path>.<why>-<time>`, and the caller says where it went; `read(path, reader, what)` does
   it for a file its reader cannot read, and names the file in a one-line error.
+- `append_log` / `rewind_log`: a CSV log of a run, one row per logged step; a resumed run
+  rewinds it to its checkpoint's step, so no row appears twice.
 
 Imported by 01_data.py and later chapters; imports the standard library and tasks' UserError.
 """
 import contextlib
+import csv
 import fcntl
 import hashlib
 import os
@@ -80,3 +83,22 @@ def read(path, reader, what):
     except Exception as e:  # truncated, half-written or foreign: the reader's own error says which
         raise UserError(f"{path} is not a readable {what} ({type(e).__name__}): moved aside to "
                         f"{set_aside(path, 'corrupt')}; rerun to rebuild it.")
+
+
+def append_log(csv_path, row):
+    new = not os.path.exists(csv_path)
+    with open(csv_path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def rewind_log(csv_path, start):
+    """Keep only the rows before step `start` (a resumed run logs the rest again)."""
+    if os.path.exists(csv_path):
+        with open(csv_path) as f:
+            rows = [r for r in csv.DictReader(f) if int(r["step"]) < start]
+        os.remove(csv_path)
+        for r in rows:
+            append_log(csv_path, r)

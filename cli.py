@@ -8,6 +8,8 @@ boundary checks.
   `NonNegative` floats, `Sizes` (layer sizes, each >= 1). A field declared with one is
   checked where it comes in from the user, with a sentence naming the flag.
 - `--device cuda` on a machine without CUDA is refused in one line.
+- Nested configurations: `override` (a nested dataclasses.replace), `from_dict` (back from a
+  checkpoint's dict), `outcome` (the fields that can change a result, for keys and checks).
 
 Imports tasks/ (its UserError); imported by 01_data.py and later chapters.
 """
@@ -56,6 +58,30 @@ def check_numbers(args, prefix="--"):
             values = value if isinstance(value, (tuple, list)) else [value]
             if not values or not all(mark.ok(v) for v in values):
                 raise UserError(f"{prefix}{name.replace('_', '-')} must be {mark} (got {value}).")
+
+
+def override(cfg, changes):
+    """dataclasses.replace, into nested dataclasses: override(a, {"planner": {"modes": 5}})."""
+    return dataclasses.replace(cfg, **{k: override(getattr(cfg, k), v) if isinstance(v, dict) else v
+                                       for k, v in changes.items()})
+
+
+def from_dict(cls, d):
+    """A (nested) configuration back from its dataclasses.asdict form, as a checkpoint keeps it."""
+    return cls(**{f.name: from_dict(f.type, d[f.name]) if dataclasses.is_dataclass(f.type) else d[f.name]
+                  for f in dataclasses.fields(cls) if f.name in d})
+
+
+def outcome(args, drop=()):
+    """The fields of a (nested) configuration that can change a result, flattened to dotted
+    names: everything but paths, resumption, logging, workers, device and testing aids."""
+    skip = {"dataset", "run", "resume", "ckpt_every", "log_every", "workers", "device", "kill_at", "results",
+            "video", "overwrite", *drop}
+    out = {}
+    for k, v in dataclasses.asdict(args).items():
+        if k not in skip:
+            out.update({f"{k}.{k2}": v2 for k2, v2 in v.items()} if isinstance(v, dict) else {k: v})
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
 
 
 def check_device(args):

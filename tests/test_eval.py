@@ -1,7 +1,7 @@
 """06_eval.py: rollouts independent of the worker count, the success arithmetic, Table I's
 marking rule, the fluctuation count, a resumed sweep, and clear errors."""
+import dataclasses
 import importlib
-import json
 import os
 import subprocess
 import sys
@@ -60,15 +60,18 @@ def test_fluctuation_count_by_hand():
 
 
 @pytest.mark.slow
-def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
+def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    os.makedirs("runs/coffee/state/pds-l1")
-    os.symlink(tiny_run, "runs/coffee/state/pds-l1/checkpoint.pt")
     args = evaluation.at_scale("course", policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30,
-                      results=str(tmp_path / "res"))
-    done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course",
+                               log_every=10, dataset=coffee_file[0], results=str(tmp_path / "res"))
+    run = training.with_paths(evaluation.train_args(args)).run
+    assert run == os.path.join("runs", "coffee", "state", "course", "pds-l1")   # the scale's own configuration
+    os.makedirs(run)
+    os.symlink(tiny_run, os.path.join(run, "checkpoint.pt"))
+    outcome, key = evaluation.record_key(args, coffee_file[0])
+    done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course", "outcome": outcome,
             "rollouts": [{"i": 0, "success": 1, "steps": 5, "fluctuations": 0, "progress": []}]}
-    evaluation.write_json(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", 0, "course"), done)
+    evaluation.write_json(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", "course", key, 0), done)
     calls = []
     real = evaluation.run_rollouts
     monkeypatch.setattr(evaluation, "run_rollouts", lambda ckpt, task, jobs, *a, **k: calls.append(jobs) or real(ckpt, task, jobs, *a, **k))
@@ -77,11 +80,17 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, tmp_path, monkeypatch):
     assert recs[0]["rollouts"][0]["success"] == 1 and recs[1]["seed"] == 1
     again = evaluation.evaluate(args)
     assert calls == [[(1, 0)]] and again == recs                         # nothing redone at all
-    with open(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", 1, "course")) as f:
-        rec = json.load(f)
+    rec = recs[1]
     assert rec["commit"] and rec["args"]["rollouts"] == 1 and rec["args"]["planner"]["modes"] == 10
+    assert rec["key"] == key and rec["outcome"]["planner.modes"] == 10 and rec["outcome"]["rollouts"] == 1
+    # a quick check with other settings gets records of its own and leaves these alone
+    quick = evaluation.evaluate(dataclasses.replace(args, seeds=1, rollouts=2))
+    assert calls[-1] == [(0, 0), (0, 1)] and len(quick[0]["rollouts"]) == 2
+    assert evaluation.evaluate(args) == recs and len(calls) == 2
     text = evaluation.table(evaluation.Table(results=args.results))
     assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
+    rows = [line for line in text.splitlines() if line.startswith("| coffee")]
+    assert len(rows) == 2 and all("[" in r for r in rows)               # one row per setting, never mixed
 
 
 @pytest.mark.slow

@@ -11,6 +11,8 @@ import pytest
 import torch
 import torch.distributions as td
 
+import cli
+
 from conftest import ROOT
 
 cvae = importlib.import_module("03_cvae")
@@ -79,7 +81,7 @@ def test_planner_dual_latent_and_prior_mode():
 def test_image_modality_joint_loss_has_every_term():
     torch.manual_seed(0)
     B, L = 2, 3
-    args = training.override(training.Args(policy="pds-l1", obs="image"), {
+    args = cli.override(training.Args(policy="pds-l1", obs="image"), {
         "planner": {"latent": 8, "modes": 3, "hidden": (16,), "gan_weight": 0.1},
         "policy_net": {"image_hidden": 16, "layers": 1, "modes": 2}})
     models = training.build_models(args, {"obs_dim": 20, "proprio_dim": 9})
