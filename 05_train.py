@@ -26,7 +26,7 @@ Sections
   7. Agent: a checkpoint as a policy for rollouts (used by 06_eval.py)
 
 Run
-  python 05_train.py --policy pds-l1   # course, ~7.5 min on 2 cores -> runs/coffee/state/pds-l1/{checkpoint.pt, losses.*}
+  python 05_train.py --policy pds-l1   # course, ~7.5 min on 2 cores -> runs/coffee/state/course/pds-l1/
 
 Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eval.py.
 """
@@ -79,9 +79,9 @@ class Args:
     lr: cli.Positive = 1e-4
     """Adam learning rate (robomimic)"""
     dataset: str = ""
-    """dataset path (default data/<task>.hdf5, data/<task>_image.hdf5 for images)"""
+    """dataset path (default data/<task>[_image].hdf5, data/<task>[_image]_paper.hdf5 at the paper scale)"""
     run: str = ""
-    """run folder (default runs/<task>/<obs>/<policy>)"""
+    """run folder (default runs/<task>/<obs>/<scale>/<policy>[-<hash of a non-default configuration>])"""
     resume: bool = False
     """continue from the run folder's checkpoint"""
     ckpt_every: cli.Count = 500
