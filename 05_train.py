@@ -8,9 +8,8 @@ reads [observation, l_t] and scores the demonstrated action, and one optimiser f
     L = L_policy (action NLL) + L_planner (Eq. 11: -log p(g(s_t) | l_t, s_t, g) + beta KL)
         [+ lambda_GAN L_GAN + lambda_VIP L_VIP, image modality]
 
-with the policy's gradient flowing into the posterior (docs/models.md). The goal-conditioned
-baseline has no planner: its policy reads the goal. At rollout (`Agent`) the latent comes
-from the prior, re-planned every step.
+with the policy's gradient flowing into the posterior (docs/models.md). The goal baseline has
+no planner; at rollout (`Agent`) the latent comes from the prior, re-planned every step.
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
 `planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
@@ -21,8 +20,8 @@ Sections
   2. Preparation: collect the dataset and label subgoals when missing
   3. Training arrays and batches (flat arrays, one gather per batch)
   4. Models and the joint loss
-  5. Checkpoints (state_dicts + plain dicts, atomic), the loss guard, logs and plot
-  6. The training loop (`--resume` continues bit for bit)
+  5. Checkpoints (state_dicts + plain dicts, atomic, matched to the request), loss guard, plot
+  6. The training loop (one trainer per run folder; `--resume` continues bit for bit)
   7. Agent: a checkpoint as a policy for rollouts (used by 06_eval.py)
 
 Run
@@ -126,8 +125,8 @@ def resolve(args):
 def with_paths(args):
     """Default paths where none was given (docs/names.md): data/<task>[_image][_<scale>].hdf5 and
     runs/<task>/<obs>/<scale>/<policy>, plus a hash of the configuration where it is not the scale's."""
-    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy), ("steps", "demos"))
-    mine = cli.outcome(args, ("steps", "demos"))
+    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy), ("steps",))
+    mine = cli.outcome(args, ("steps",))
     variant = "" if mine == base else "-" + hashlib.sha256(json.dumps(mine, sort_keys=True).encode()).hexdigest()[:8]
     name = f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
     return dataclasses.replace(args, dataset=args.dataset or os.path.join("data", f"{name}.hdf5"),
@@ -140,16 +139,21 @@ class TrainingError(UserError):
 
 # ============================================================================ 2. Preparation
 def prepare(args):
-    """Collect the dataset and label its subgoals if either is missing (progress bars)."""
+    """Collect the dataset if missing, label it if stale (progress bars); returns its env_args."""
     if not os.path.exists(args.dataset):
         print(f"{args.dataset} is missing: collecting {args.demos} demos")
         data.collect(data.Args(task=args.task, n=args.demos, images=args.obs == "image",
-                               workers=args.workers, seed=args.seed, out=args.dataset))
+                               workers=args.workers, seed=args.seed, out=args.dataset), exist_ok=True)
     with data.open_dataset(args.dataset) as f:
-        name = data.env_args(f).get("task") or data.env_args(f)["env_name"]
+        env_args = data.env_args(f)
+        name = env_args.get("task") or env_args["env_name"]
         if tasks.resolve(name) != args.task:
             raise UserError(f"{args.dataset} holds {name}, not {args.task}; pass --dataset or --task to match.")
+        n = sum(len(v) for k, v in data.masks(f).items() if k != "failed")
+    if n != args.demos:   # not an error (a MimicGen file has its own count), but never silent
+        print(f"note: {args.dataset} holds {n} demos; --demos {args.demos} only sizes a new collection")
     subgoals.label(args.dataset, args.subgoals, args.device)   # a no-op when up to date
+    return env_args
 
 
 # ============================================================================ 3. Training arrays
@@ -193,15 +197,15 @@ def make_batch(d, starts, image, device):
 
 
 def to_torch(x, device):
-    if isinstance(x, dict):
-        return {k: to_torch(v, device) for k, v in x.items()}
-    return torch.from_numpy(np.ascontiguousarray(x)).to(device)
+    return ({k: to_torch(v, device) for k, v in x.items()} if isinstance(x, dict)
+            else torch.from_numpy(np.ascontiguousarray(x)).to(device))
 
 
 # ============================================================================ 4. Models and the joint loss
 def data_dims(d):
     """What the networks' sizes take from the data (not from the configuration)."""
-    return {"obs_dim": int(d["arrays"]["x"].shape[1]), "proprio_dim": int(d["arrays"]["proprio"].shape[1])}
+    return {"obs_dim": int(d["arrays"]["x"].shape[1]), "proprio_dim": int(d["arrays"]["proprio"].shape[1]),
+            "train_demos": len(d["seq"].names)}   # the checkpoint says how many demos it really saw
 
 
 def build_models(args, dims):
@@ -310,8 +314,7 @@ def plot_losses(csv_path, png_path):
         ax.plot(step, y)
         if np.nanmin(y) > 0 and np.nanmax(y) > 100 * np.nanmin(y):
             ax.set_yscale("log")                 # the reconstruction term falls by orders of magnitude
-        ax.set_title(c)
-        ax.set_xlabel("step")
+        ax.set(title=c, xlabel="step")
     fig.tight_layout()
     data.save_figure(fig, png_path, 100, say=False)
 
@@ -346,7 +349,7 @@ def train(args):
 
 
 def train_locked(args, ckpt_path, csv_path):
-    prepare(args)
+    env_args = prepare(args)
     ck = matching_checkpoint(args, ckpt_path)
     if ck is not None and ck["step"] >= args.steps:      # finished: nothing to do, with or without --resume
         print(f"{ckpt_path} is complete ({ck['step']} steps)")
@@ -359,8 +362,6 @@ def train_locked(args, ckpt_path, csv_path):
     rng = np.random.default_rng(args.seed)
     train_set, stats = load_arrays(args, "train")
     valid, _ = load_arrays(args, "valid", stats)
-    with data.open_dataset(args.dataset) as f:
-        env_args = data.env_args(f)
     image = args.obs == "image"
     batch_size = args.image_batch if image else args.batch
     dims = data_dims(train_set)

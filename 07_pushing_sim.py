@@ -131,7 +131,7 @@ def dataset(args, task, obs):
     path = os.path.join(args.data, f"{task}{'_image' if obs == 'image' else ''}.hdf5")
     if not os.path.exists(path):
         data.collect(data.Args(task=task, n=args.demos, images=obs == "image", workers=args.workers,
-                               seed=args.seed, valid_frac=0.0, out=path))
+                               seed=args.seed, valid_frac=0.0, out=path), exist_ok=True)
     with data.open_dataset(path) as f:
         n = len(data.masks(f)["train"])
     if n != args.demos:
