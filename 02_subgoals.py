@@ -292,7 +292,7 @@ def embeddings(demos, dataset, cfg, has_images, device="cpu"):
         raise data.UserError(f"no embedder weights at {kind}; pass vip, state, auto or a FrameEncoder state_dict file.")
     else:
         enc = FrameEncoder(cfg.vip_dim)
-        enc.load_state_dict(torch.load(kind, map_location="cpu"))
+        enc.load_state_dict(artifacts.read(kind, lambda p: torch.load(p, map_location="cpu"), "FrameEncoder weights file"))
         enc = enc.to(device).eval()
     return {n: embed_frames(enc, f, device) for n, f in frames.items()}, kind
 

@@ -369,7 +369,8 @@ def train_locked(args, ckpt_path, csv_path):
     vip = subgoals.vip_weights_path(args.dataset)
     if image and models["planner"] is not None and os.path.exists(vip) and ck is None:
         # Sec. IV-B: the shared encoder starts from the VIP-trained one of 02_subgoals.py
-        models["planner"].encoder.load_state_dict(torch.load(vip, map_location="cpu", weights_only=True))
+        models["planner"].encoder.load_state_dict(
+            artifacts.read(vip, lambda p: torch.load(p, map_location="cpu", weights_only=True), "VIP weights file"))
         print(f"planner image encoder initialised from {vip}")
     for m in built(models):
         m.to(args.device).train()
@@ -487,9 +488,7 @@ class Agent:
 
 def scaled(cls, argv):
     """The command line's starting configuration: the scale --scale names (course if none)."""
-    words = [a.split("=", 1)[1] if a.startswith("--scale=") else argv[i + 1] for i, a in enumerate(argv)
-             if a.startswith("--scale=") or (a == "--scale" and i + 1 < len(argv))]
-    return at_scale(words[-1] if words else "course", cls)
+    return at_scale(cli.flag(argv, "--scale", "course"), cls)
 
 
 def main(args):

@@ -93,6 +93,14 @@ def check_device(args):
             raise UserError(f"--device {device} asked for, but this machine has no CUDA device; use --device cpu.")
 
 
+def flag(argv, name, default):
+    """The value of `name` on a raw command line (`--x v` or `--x=v`, the last one wins), before
+    tyro parses it: 05 picks its starting configuration by --scale."""
+    words = [a.split("=", 1)[1] if a.startswith(name + "=") else argv[i + 1] for i, a in enumerate(argv)
+             if a.startswith(name + "=") or (a == name and i + 1 < len(argv))]
+    return words[-1] if words else default
+
+
 def run(main, commands, default=None, defaults=None, argv=None):
     """`commands`: a chapter's dataclass, or {word: dataclass}, the first word picking one
     (else `default`). `defaults(cls, argv)` may give the instance the flags override (05's
