@@ -31,9 +31,7 @@ Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eva
 """
 import csv
 import dataclasses
-import hashlib
 import importlib
-import json
 import os
 import signal
 import time
@@ -127,7 +125,7 @@ def with_paths(args):
     runs/<task>/<obs>/<scale>/<policy>, plus a hash of the configuration where it is not the scale's."""
     base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy), ("steps",))
     mine = cli.outcome(args, ("steps",))
-    variant = "" if mine == base else "-" + hashlib.sha256(json.dumps(mine, sort_keys=True).encode()).hexdigest()[:8]
+    variant = "" if mine == base else "-" + cli.digest(mine)
     name = f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
     return dataclasses.replace(args, dataset=args.dataset or os.path.join("data", f"{name}.hdf5"),
                                run=args.run or os.path.join("runs", args.task, args.obs, args.scale, args.policy + variant))

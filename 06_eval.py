@@ -33,7 +33,6 @@ Imports 01_data.py, 02_subgoals.py, 05_train.py; imported by 07_pushing_sim.py.
 """
 import dataclasses
 import glob
-import hashlib
 import importlib
 import json
 import multiprocessing as mp
@@ -115,7 +114,7 @@ def record_key(args, dataset, **extra):
     """A cell's outcome-changing settings (all but its seed) and their short hash: 05's nested
     configuration, the rollouts per seed, horizon, eta, the latent choice, the dataset's content."""
     outcome = {**cli.outcome(args, ("seeds",)), **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
-    return outcome, hashlib.sha256(json.dumps(outcome, sort_keys=True).encode()).hexdigest()[:8]
+    return outcome, cli.digest(outcome)
 
 
 def cell_path(results, task, obs, policy, scale, key, seed):
@@ -269,8 +268,7 @@ def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, sample=False):
 # ============================================================================ 4. Evaluate a cell
 def train_args(args):
     """05's configuration inside an evaluation's: the cell trains (or resumes) with it."""
-    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(training.Args)}
-    return training.with_paths(training.Args(**{**fields, "resume": True}))
+    return training.with_paths(cli.narrow(training.Args, args, resume=True))
 
 
 def evaluate(args):
@@ -311,10 +309,9 @@ def evaluate(args):
 def sweep(args):
     import tasks
     policies = subgoals.POLICIES if args.policies == "all" else [subgoals.canonical(p) for p in args.policies.split(",")]
-    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)}
     for task in [tasks.resolve(t) for t in args.tasks.split(",")]:
         for policy in policies:
-            evaluate(Args(**{**fields, "task": task, "policy": policy, "video": 0}))
+            evaluate(cli.narrow(Args, args, task=task, policy=policy, video=0))
 
 
 def mark_extremes(means, stds):
@@ -335,8 +332,8 @@ def table(args):
         raise UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
     groups = {}
     for c in cells:   # a row per task, obs, scale and settings: records of other settings never mix
-        same = json.dumps({k: v for k, v in c.get("outcome", {}).items() if k != "policy"}, sort_keys=True)
-        row = (c["task"], c["obs"], c["scale"], hashlib.sha256(same.encode()).hexdigest()[:6])
+        same = cli.digest({k: v for k, v in c.get("outcome", {}).items() if k != "policy"}, 6)
+        row = (c["task"], c["obs"], c["scale"], same)
         groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
     several = {row[:3] for row in groups if sum(r[:3] == row[:3] for r in groups) > 1}
     name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{f' [{v}]' if (t, o, sc) in several else ''}"

@@ -9,12 +9,15 @@ boundary checks.
   checked where it comes in from the user, with a sentence naming the flag.
 - `--device cuda` on a machine without CUDA is refused in one line.
 - Nested configurations: `override` (a nested dataclasses.replace), `from_dict` (back from a
-  checkpoint's dict), `outcome` (the fields that can change a result, for keys and checks).
+  checkpoint's dict), `outcome` (the fields that can change a result, for keys and checks),
+  `digest` (their short hash), `narrow` (one configuration class from another).
 
 Imports tasks/ (its UserError); imported by 01_data.py and later chapters.
 """
 import dataclasses
+import hashlib
 import inspect
+import json
 import os
 import sys
 import typing
@@ -83,6 +86,16 @@ def outcome(args, drop=()):
         if k not in skip:
             out.update({f"{k}.{k2}": v2 for k2, v2 in v.items()} if isinstance(v, dict) else {k: v})
     return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def digest(settings, n=8):
+    """A short, stable hash of a dict of settings (run folder variants, record keys)."""
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:n]
+
+
+def narrow(cls, args, **changes):
+    """The fields of `cls` taken from `args` (a dataclass extending it, or one it extends), then `changes`."""
+    return cls(**{**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)}, **changes})
 
 
 def check_device(args):
