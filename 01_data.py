@@ -244,8 +244,8 @@ def load_demos(path, keys=None, split="train"):
 def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
     """Run the task's scripted expert once from the initial state that `seed` draws.
 
-    Returns the episode as arrays: obs_t / states_t are recorded *before* action a_t, as
-    robomimic does; subtask signals are the plan predicates evaluated after each step.
+    Returns the episode as arrays: obs_t, states_t and the subtask signals (the plan's
+    predicates) are all recorded *before* action a_t, as robomimic and MimicGen record them.
     """
     Env, Expert = tasks.get(task)
     if env is None:
@@ -265,11 +265,11 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
         for k in keep:
             rec[k].append(np.array(obs[k]))
         states.append(env.sim.get_state().flatten())
+        for k, v in env.plan_signals().items():    # MimicGen records datagen_info before env.step:
+            signals[k].append(v)                   # signals[t] describes s_t, the state stored at t
         obs, r, done, info = env.step(a)
         actions.append(a)
         rewards.append(r)
-        for k, v in env.plan_signals().items():
-            signals[k].append(v)
         success = bool(info["success"])
         if done:
             break

@@ -1,25 +1,27 @@
-"""02 - Subgoal definitions (paper Sec. IV-A), UVD, a VIP frame embedder, subgoal variance.
+"""02 - Subgoal definitions (paper Sec. IV-A), UVD on VIP frame embeddings, subgoal variance.
 
 Given a subgoal definition c, every state s_t of a demo gets a future state of the same
 demo as its subgoal, g_c(s_t) = s_{idx[t]} (Sec. III). This chapter computes idx for each
 definition of Sec. IV-A, and how consistent each is across demos (the subgoal variance of
 Sec. V-B; its Eq. 3 was lost from the paper's text, docs/subgoals.md reconstructs it).
+The visual definitions are chosen on agentview frames for every dataset, a state-only
+one included (vip.py renders its frames from the stored states), as the paper's are.
 
 Sections
   1. Definitions   goal, time-I (Eq. 8), time-II (Eq. 9), language-I, visual-I (UVD), visual-II
                    (Eq. 10); `parts`: what each of the ten policies conditions on
   2. UVD           distance-to-goal curve, RBF kernel smoothing, turning points
-  3. Embedders     a small conv encoder trained with the VIP objective; normalised state
-  4. Labelling     all definitions -> a sidecar HDF5 next to the dataset (`label`)
+  3. Embeddings    VIP on frames (vip.py), or the normalised state when asked
+  4. Labelling     definitions -> a sidecar HDF5 next to the dataset (`label`); our rules for K and delta
   5. Variance      Eq. 3 (reconstructed) per definition and camera, table + bar plot (`variance`)
   6. Timeline      one demo's subgoal boundaries per definition, with frames (`plot`)
 
-Run (times for 50 Coffee demos with images on a 2-core laptop CPU)
-  python 02_subgoals.py label data/coffee_image.hdf5      # ~2.5 min (VIP training) -> data/coffee_image.subgoals.hdf5
-  python 02_subgoals.py variance data/coffee_image.hdf5   # ~20 s: table + data/coffee_image.variance.png
-  python 02_subgoals.py plot data/coffee_image.hdf5 --demo 0   # data/coffee_image.timeline_demo_0.png
+Run (100 Coffee demos, state-only, a 2-core laptop CPU)
+  python 02_subgoals.py label data/coffee.hdf5      # ~4 min (frames rendered, VIP trained) -> data/coffee.subgoals.hdf5
+  python 02_subgoals.py variance data/coffee.hdf5   # ~20 s: table + data/coffee.variance.png
+  python 02_subgoals.py plot data/coffee.hdf5 --demo 0   # data/coffee.timeline_demo_0.png
 
-Imports 01_data.py; imported by 03_cvae.py and later chapters.
+Imports 01_data.py and vip.py; imported by 03_cvae.py and later chapters.
 """
 import importlib
 import json
@@ -29,14 +31,12 @@ from typing import Annotated
 
 import h5py
 import numpy as np
-import torch
-import torch.nn as nn
 import tyro
 from sklearn.cluster import KMeans
-from tqdm import tqdm
 
 import artifacts
 import cli
+import vip
 
 data = importlib.import_module("01_data")
 
@@ -47,16 +47,19 @@ class Args:
     05_train.py nests this as `--subgoals.*`."""
     n: cli.Count = 10
     """time-I step interval (Eq. 8: n = 10)"""
-    segments: cli.Count = 8
-    """time-II: K equal segments per demo (Eq. 9); the paper does not give K"""
+    segments: cli.Natural = 0
+    """time-II: K equal segments per demo (Eq. 9); 0: our rule, one more than the most subgoals per demo of
+    visual-I or language-I (the paper gives no K, only that time-II has the most subgoals, Sec. V-D)"""
     uvd_gamma: cli.Positive = 0.08
     """UVD RBF kernel-regression bandwidth (UVD code default)"""
     min_interval: cli.Count = 18
     """UVD minimum subgoal interval (UVD code default)"""
-    delta: cli.Natural = 10
-    """visual-II minimum temporal gap between selected subgoals (Eq. 10)"""
+    delta: cli.Natural = 0
+    """visual-II minimum temporal gap between selected subgoals (Eq. 10); 0: our rule, half the median gap
+    between consecutive visual-I subgoals (the paper gives no value)"""
     embedder: str = "auto"
-    """vip (train on agentview frames) | state (normalised object state) | auto | a weights file"""
+    """vip or auto (VIP on agentview frames; a state-only file's frames are rendered from its states) |
+    state (normalised eef + object state, not the paper's) | a FrameEncoder weights file"""
     vip_steps: cli.Count = 1500
     """VIP embedder training steps (ours: the official weights cannot be downloaded)"""
     vip_batch: cli.Count = 24
@@ -67,6 +70,8 @@ class Args:
     """VIP embedder Adam learning rate"""
     vip_gamma: cli.NonNegative = 0.98
     """VIP discount gamma (Ma et al. 2023)"""
+    workers: cli.Count = 2
+    """processes that render a state-only file's frames (the labels do not depend on it)"""
     seed: cli.Natural = 0
     """seed of visual-II's K-means and of the VIP embedder's training (not the policy's training seed)"""
 
@@ -216,165 +221,139 @@ def uvd(embeddings, gamma, min_interval):
     return sorted(subgoals)
 
 
-# ============================================================================ 3. Embedders
-class FrameEncoder(nn.Module):
-    """(B, 84, 84, 3) uint8 frames -> (B, dim) embeddings: four stride-2 convs + a linear."""
-
-    def __init__(self, dim):
-        super().__init__()
-        self.net = nn.Sequential(
-            nn.Conv2d(3, 32, 5, 2, 2), nn.ReLU(),      # (B, 32, 42, 42)
-            nn.Conv2d(32, 64, 3, 2, 1), nn.ReLU(),     # (B, 64, 21, 21)
-            nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU(),     # (B, 64, 11, 11)
-            nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU(),     # (B, 64, 6, 6)
-            nn.Flatten(), nn.Linear(64 * 6 * 6, dim))
-
-    def forward(self, x):
-        return self.net(x.permute(0, 3, 1, 2).float() / 255.0 - 0.5)
+# ============================================================================ 3. Embeddings
+FrameEncoder, vip_loss = vip.FrameEncoder, vip.vip_loss        # the encoder and its objective live in vip.py
 
 
-def vip_loss(phi_0, phi_t, phi_t1, phi_g, gamma, r=-1.0):
-    """VIP (Ma et al. 2023) with V(o, g) = -||phi(o) - phi(g)||:
-    L = (1 - gamma) E[-V(o_0, g)] + log E[exp(-(r + gamma V(o_{t+1}, g) - V(o_t, g)))]."""
-    V = lambda a, b: -torch.linalg.norm(a - b, dim=-1)                       # (B,)
-    term1 = (1 - gamma) * (-V(phi_0, phi_g)).mean()
-    x = -(r + gamma * V(phi_t1, phi_g) - V(phi_t, phi_g))                    # (B,)
-    term2 = torch.logsumexp(x, 0) - np.log(len(x))                           # log mean exp
-    return term1 + term2
-
-
-def train_vip(frames, cfg, device="cpu"):
-    """Train a FrameEncoder with the VIP objective on the dataset's own agentview frames
-    (cfg: this chapter's Args). Each sample: one demo, a start s, a step t in [s, e), t+1,
-    and an end e > t (docs/subgoals.md).
-    DEVIATION: VIP's official weights (ResNet-50 on Ego4D) cannot be downloaded here."""
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    enc = FrameEncoder(cfg.vip_dim).to(device)
-    opt = torch.optim.Adam(enc.parameters(), lr=cfg.vip_lr)
-    names = list(frames)
-    batch = cfg.vip_batch
-    for _ in tqdm(range(cfg.vip_steps), desc="VIP embedder", unit="step"):
-        picks = []
-        for _ in range(batch):
-            f = frames[names[rng.integers(len(names))]]
-            s, e = sorted(rng.choice(len(f), 2, replace=False))
-            t = rng.integers(s, e)
-            picks.append((f, s, t, t + 1, e))
-        ims = [torch.as_tensor(np.stack([p[0][p[k]] for p in picks])).to(device) for k in (1, 2, 3, 4)]
-        phi = enc(torch.cat(ims))                                            # (4B, dim)
-        loss = vip_loss(*phi.split(batch), cfg.vip_gamma)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    return enc.eval()
-
-
-@torch.no_grad()
-def embed_frames(enc, frames, device="cpu", chunk=256):
-    return np.concatenate([enc(torch.as_tensor(frames[i:i + chunk]).to(device)).cpu().numpy()
-                           for i in range(0, len(frames), chunk)])
-
-
-def embeddings(demos, dataset, cfg, has_images, device="cpu"):
-    """Per-demo frame embeddings for UVD and visual-II, by the chosen embedder."""
-    kind = ("vip" if has_images else "state") if cfg.embedder == "auto" else cfg.embedder
+def embeddings(demos, dataset, cfg, device="cpu"):
+    """Per-demo embeddings for UVD and visual-II: VIP on the agentview frames (rendered from
+    the stored states where a file has none), or, only when asked, the normalised state."""
+    kind = "vip" if cfg.embedder == "auto" else cfg.embedder
     if kind == "state":
+        # DEVIATION: the paper's visual subgoals are chosen on frames; this one on eef + object state
         return data.state_features(demos), "state"
-    if not has_images:
-        raise data.UserError(f"embedder {kind!r} needs agentview frames; collect with --images or use --embedder state.")
-    frames = {n: d["obs"]["agentview_image"] for n, d in demos.items()}
+    frames = vip.frames(dataset, list(demos), cfg.workers)
     if kind == "vip":
-        enc = train_vip(frames, cfg, device)
-        # kept for 03_cvae.py, whose image encoder it can initialise (Sec. IV-B: VIP features)
-        torch.save(enc.state_dict(), vip_weights_path(dataset))
-    elif not os.path.exists(kind):
-        raise data.UserError(f"no embedder weights at {kind}; pass vip, state, auto or a FrameEncoder state_dict file.")
+        enc = vip.encoder(dataset, frames, cfg, device)     # trained once per dataset and settings
     else:
         enc = FrameEncoder(cfg.vip_dim)
-        enc.load_state_dict(artifacts.read(kind, lambda p: torch.load(p, map_location="cpu"), "FrameEncoder weights file"))
+        enc.load_state_dict(vip.load_weights(kind)[0])
         enc = enc.to(device).eval()
-    return {n: embed_frames(enc, f, device) for n, f in frames.items()}, kind
+    return {n: vip.embed_frames(enc, f, device) for n, f in frames.items()}, kind
 
 
 # ============================================================================ 4. Labelling
+VISUAL = ("visual-1", "visual-2")       # the definitions that need the frame embedder
+
+
+def segments_rule(visual_1, language_1):
+    """time-II's K when --segments is 0. DEVIATION (our rule, the paper gives no K): one more
+    than the larger mean subgoal count per demo of visual-I and language-I, so that time-II
+    has the most subgoals of the long-horizon definitions, as Sec. V-D says it has."""
+    count = lambda idx: np.mean([len(np.unique(v)) for v in idx.values()])
+    return int(np.ceil(max(count(visual_1), count(language_1)))) + 1
+
+
+def delta_rule(uvd_points, min_interval):
+    """visual-II's delta when --delta is 0. DEVIATION (our rule, the paper gives no value):
+    half the median frame gap between consecutive visual-I subgoals, so two chosen frames
+    are never closer than half a typical visual-I segment."""
+    gaps = np.concatenate([np.diff(p) for p in uvd_points.values()])
+    return max(1, int(round(0.5 * np.median(gaps)))) if len(gaps) else min_interval
+
+
+def needs_embedder(defs, cfg):
+    return any(c in VISUAL for c in defs) or ("time-2" in defs and cfg.segments == 0)
+
+
 def sidecar_path(dataset):
     return os.path.splitext(dataset)[0] + ".subgoals.hdf5"
 
 
-def vip_weights_path(dataset):
-    return os.path.splitext(dataset)[0] + ".vip.pt"
-
-
 def fingerprint(dataset, cfg):
-    """What the labels depend on: the dataset's content and every parameter of cfg."""
-    return {"dataset": artifacts.fingerprint(dataset), **vars(cfg)}
+    """What the labels depend on: the dataset's content and every parameter of cfg but the worker count."""
+    return {"dataset": artifacts.fingerprint(dataset), **{k: v for k, v in vars(cfg).items() if k != "workers"}}
 
 
-def sidecar_fingerprint(path):
-    """The fingerprint a sidecar was made with (None: no sidecar); a corrupted one is moved aside."""
+def sidecar_info(path):
+    """(fingerprint, definitions present) of a sidecar, or None; a corrupted one is moved aside."""
     def reader(p):
         with h5py.File(p, "r") as f:
-            return json.loads(f.attrs["fingerprint"])
+            return json.loads(f.attrs["fingerprint"]), list(f["idx"])
     return artifacts.read(path, reader, "subgoal sidecar")
 
 
-def label_all(demos, dataset, cfg, has_images, device="cpu"):
-    """{definition: {demo: idx}} for every single definition (a dual policy stacks two of
-    them, see `parts`), with the UVD subgoals, the embedder's name and the embeddings."""
-    emb, kind = embeddings(demos, dataset, cfg, has_images, device)
-    out, uvd_points = {c: {} for c in SINGLE}, {}
+def label_all(demos, dataset, cfg, defs=SINGLE, device="cpu"):
+    """{definition: {demo: idx}} for the single definitions `defs` (a dual policy stacks two,
+    see `parts`), plus the UVD subgoals, the embedder's name, the embeddings and the K and
+    delta used. The embedder runs only if a definition in `defs` needs it."""
+    out, uvd_points, emb, kind = {c: {} for c in ("goal", "time-1", "language-1")}, {}, {}, "none"
     for n, d in demos.items():
         T = len(d["actions"])
-        out["goal"][n], out["time-1"][n], out["time-2"][n] = goal(T), time_1(T, cfg.n), time_2(T, cfg.segments)
+        out["goal"][n], out["time-1"][n] = goal(T), time_1(T, cfg.n)
         out["language-1"][n] = language_1(T, d["signals"], ordered=d.get("plan") is not None)
-        uvd_points[n] = uvd(emb[n], cfg.uvd_gamma, cfg.min_interval)
-        out["visual-1"][n] = from_boundaries(T, uvd_points[n])
-    out["visual-2"] = visual_2(emb, uvd_points, cfg.delta, cfg.seed)
-    return out, uvd_points, kind, emb
+    K, delta = cfg.segments, cfg.delta
+    if needs_embedder(defs, cfg):
+        emb, kind = embeddings(demos, dataset, cfg, device)
+        out["visual-1"] = {}
+        for n, d in demos.items():
+            uvd_points[n] = uvd(emb[n], cfg.uvd_gamma, cfg.min_interval)
+            out["visual-1"][n] = from_boundaries(len(d["actions"]), uvd_points[n])
+        K = K or segments_rule(out["visual-1"], out["language-1"])
+        delta = delta or delta_rule(uvd_points, cfg.min_interval)
+        out["visual-2"] = visual_2(emb, uvd_points, delta, cfg.seed)
+    if K:
+        out["time-2"] = {n: time_2(len(d["actions"]), K) for n, d in demos.items()}
+    return out, {"uvd_points": uvd_points, "embedder": kind, "embedding": emb, "segments": K, "delta": delta}
 
 
-def label(dataset, cfg, device="cpu"):
-    """Every definition's indices (cfg: this chapter's Args) -> the sidecar; relabels only if stale."""
-    with data.open_dataset(dataset) as f:   # a missing or malformed dataset fails here, clearly
-        has_images = "agentview_image" in f["data"][data.check_layout(f)[0]]["obs"]
+def label(dataset, cfg, device="cpu", defs=SINGLE):
+    """The indices of `defs` (cfg: this chapter's Args) -> the sidecar; relabels only if
+    stale or if a definition asked for is not there yet (the frame embedder then runs)."""
+    with data.open_dataset(dataset):   # a missing or malformed dataset fails here, clearly
+        pass
     path = sidecar_path(dataset)
     with artifacts.locked(path):       # a second labeller waits, then finds the labels up to date
-        fp = fingerprint(dataset, cfg)
-        old = sidecar_fingerprint(path)
-        if old == fp:
+        fp, old = fingerprint(dataset, cfg), sidecar_info(path)
+        if old is not None and old[0] == fp and set(defs) <= set(old[1]):
             print(f"{path} is up to date")
             return path
-        if old is not None:
+        if old is not None and old[0] != fp:
             print(f"{path} was made from another dataset or other parameters: labelling again")
-        demos = data.load_demos(dataset, ["robot0_eef_pos", "object"] + (["agentview_image"] if has_images else []),
-                                "all")
-        write_sidecar(path, fp, *label_all(demos, dataset, cfg, has_images, device))
+        want = sorted(set(defs) | (set(old[1]) if old is not None and old[0] == fp else set()))
+        demos = data.load_demos(dataset, ["robot0_eef_pos", "object"], "all")
+        write_sidecar(path, fp, *label_all(demos, dataset, cfg, want, device))
     return path
 
 
-def write_sidecar(path, fp, labels, uvd_points, kind, emb):
+def write_sidecar(path, fp, labels, extra):
     tmp = path + ".partial"
     with h5py.File(tmp, "w") as f:
-        f.attrs["fingerprint"], f.attrs["embedder"] = json.dumps(fp), kind
+        f.attrs["fingerprint"], f.attrs["embedder"] = json.dumps(fp), extra["embedder"]
+        f.attrs["segments"], f.attrs["delta"] = extra["segments"], extra["delta"]   # as used (a rule's value)
         groups = [(f"idx/{c}", idx, np.int64) for c, idx in labels.items()]
-        for group, per_demo, dtype in groups + [("uvd_subgoals", uvd_points, np.int64), ("embedding", emb, np.float32)]:
+        for group, per_demo, dtype in groups + [("uvd_subgoals", extra["uvd_points"], np.int64),
+                                                ("embedding", extra["embedding"], np.float32)]:
             for n, x in per_demo.items():
                 f.create_dataset(f"{group}/{n}", data=np.asarray(x, dtype))
     os.replace(tmp, path)
-    print(f"wrote {path} ({len(emb)} demos, embedder {kind})")
+    rules = f", time-II K = {extra['segments']}, visual-II delta = {extra['delta']}" if extra["embedding"] else ""
+    print(f"wrote {path} ({len(labels['goal'])} demos: {', '.join(labels)}; embedder {extra['embedder']}{rules})")
 
 
 def load_labels(dataset, defs):
     """{demo: idx (T, len(defs))} for a list of single definitions, e.g. `parts(policy)`,
     from the sidecar (`label` writes it); column j is g_{defs[j]}."""
     path = sidecar_path(dataset)
-    made = sidecar_fingerprint(path)
+    made = sidecar_info(path)
     if made is None:
         raise data.UserError(f"no subgoal labels at {path}; run `python 02_subgoals.py label {dataset}`.")
-    if made["dataset"] != artifacts.fingerprint(dataset):
+    if made[0]["dataset"] != artifacts.fingerprint(dataset):
         raise data.UserError(f"{path} was labelled from another version of {dataset}; run "
                              f"`python 02_subgoals.py label {dataset}` again (05_train.py relabels by itself).")
+    if set(defs) - set(made[1]):
+        raise data.UserError(f"{path} has no {', '.join(sorted(set(defs) - set(made[1])))} labels yet; run "
+                             f"`python 02_subgoals.py label {dataset}` (05_train.py labels what a policy needs).")
     with h5py.File(path, "r") as f:
         return {n: np.stack([f[f"idx/{c}/{n}"][()] for c in defs], 1)
                 if defs else np.zeros((len(f[f"idx/goal/{n}"]), 0), np.int64) for n in f["idx/goal"]}
@@ -410,15 +389,16 @@ CAMERAS = {"agentview": "agentview_image", "eye-in-hand": "robot0_eye_in_hand_im
 PAPER_VARIANCE = {"time-1": 1540, "time-2": 447, "visual-1": 413, "visual-2": 363, "language-1": 280}  # Sec. V-B, MimicGen
 
 
-def variance_values(demos):
+def variance_values(demos, dataset):
     """The subgoal as Eq. 3 measures it, one column per view: each camera's frames, and
     "both" (the two frames side by side), which is the paper's image observation (Sec. III:
-    agent-view and robot-hand-view images). A file without frames gets normalised state."""
+    agent-view and robot-hand-view images). A file without frames gets normalised state and
+    its agentview frames rendered from the stored states (vip.py)."""
     cols = {c: {n: d["obs"][k] for n, d in demos.items()} for c, k in CAMERAS.items()
             if k in next(iter(demos.values()))["obs"]}
     if len(cols) == 2:
         cols["both"] = {n: np.concatenate([cols["agentview"][n], cols["eye-in-hand"][n]], axis=2) for n in demos}
-    return cols or {"state": data.state_features(demos)}
+    return cols or {"state": data.state_features(demos), "agentview": vip.frames(dataset, list(demos))}
 
 
 def variance(dataset, eps=0.0):
@@ -429,13 +409,13 @@ def variance(dataset, eps=0.0):
     demos = data.load_demos(dataset, ["robot0_eef_pos", "object"] + [k for k in CAMERAS.values() if k in present], "all")
     with h5py.File(sidecar_path(dataset), "r") as f:   # the embedding `label` used
         emb, kind = {n: f[f"embedding/{n}"][()] for n in demos}, f.attrs["embedder"]
-    cols = variance_values(demos)
-    unit = "normalised state" if "state" in cols else "pixels (0-255)"
+    cols = variance_values(demos, dataset)
+    unit = "pixels (0-255)" + ("; agentview rendered from the states, state column in normalised state" if "state" in cols else "")
     groups, eps = similar_state_groups(emb, eps)
     if not groups:
         raise data.UserError(f"no group of similar states within eps={eps:.3g}; raise --eps.")
     table = {col: {c: subgoal_variance(groups, values, labels[c]) for c in SINGLE} for col, values in cols.items()}
-    head = list(table)[-1]                         # "both" when there are two cameras
+    head = list(table)[-1]                         # "both" when there are two cameras, else the agentview frames
     print(f"subgoal variance (Eq. 3, reconstructed), {unit}, {len(groups)} groups of states within "
           f"{eps:.3g} in {kind} embedding space; rows by the {head} column")
     print(f"  {'definition':12s}" + "".join(f"{col:>13s}" for col in table) + "  paper (MimicGen)")
@@ -446,9 +426,8 @@ def variance(dataset, eps=0.0):
     width = 0.8 / len(table)
     for j, (col, row) in enumerate(table.items()):
         ax.bar(np.arange(len(SINGLE)) + (j - (len(table) - 1) / 2) * width, [row[c] for c in SINGLE], width, label=col)
-    if "state" not in cols:
-        ax.plot([SINGLE.index(c) for c in PAPER_VARIANCE], list(PAPER_VARIANCE.values()), "kx", label="paper (MimicGen)")
-    ax.set(xticks=np.arange(len(SINGLE)), xticklabels=SINGLE, ylabel=f"subgoal variance [{unit}]",
+    ax.plot([SINGLE.index(c) for c in PAPER_VARIANCE], list(PAPER_VARIANCE.values()), "kx", label="paper (MimicGen)")
+    ax.set(xticks=np.arange(len(SINGLE)), xticklabels=SINGLE, ylabel="subgoal variance [pixels (0-255)]",
            title=os.path.basename(dataset))
     ax.legend(fontsize=8)
     fig.tight_layout()

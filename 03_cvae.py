@@ -66,10 +66,11 @@ class Args:
     """cyclical annealing: fraction R of each cycle spent ramping beta up (Fu et al. 2019)"""
     sigma: cli.Positive = 0.1
     """decoder standard deviation of the Gaussian likelihood (normalised units or pixels in [0, 1])"""
-    gan_weight: cli.NonNegative = 0.0
-    """patch-GAN weight on the decoded subgoal frames (image obs; 0 turns it off)"""
+    gan_weight: cli.NonNegative = 1.0
+    """patch-GAN weight on the decoded subgoal frames (image obs, Sec. IV-B: "a GAN is incorporated"; the
+    paper gives no weight, 1 is pix2pix's; 0 turns it off)"""
     vip_weight: cli.NonNegative = 1.0
-    """VIP loss weight on the planner's frame embedding, for policies with a time-I subgoal (image obs)"""
+    """VIP loss weight on the planner's frame embedding, for the time-I policy (image obs, Sec. IV-B)"""
 
 
 @dataclass
@@ -143,10 +144,23 @@ class GMMPrior(nn.Module):
         return logits, mu, logvar.clamp(LOGVAR_MIN, LOGVAR_MAX)
 
 
+class CameraEncoder(nn.Module):
+    """Sec. IV-B's shared encoder over the image observation (Sec. III: the agent-view and the
+    robot-hand-view image): (B, C, 84, 84, 3) uint8 -> (B, C dim), one FrameEncoder (vip.py)
+    applied to each camera's frame."""
+
+    def __init__(self, dim):
+        super().__init__()
+        self.frame = subgoals.FrameEncoder(dim)
+
+    def forward(self, x):
+        return self.frame(x.flatten(0, 1)).view(len(x), -1)                  # (B, C dim)
+
+
 class ImageDecoder(nn.Module):
     """[l_t, condition] -> n subgoal frames, (B, n, 84, 84, 3) in [0, 1]: a linear layer to
     (64, 6, 6) and four stride-2 transposed convs (6 -> 11 -> 21 -> 42 -> 84), mirroring the
-    FrameEncoder of 02_subgoals.py."""
+    FrameEncoder of vip.py."""
 
     def __init__(self, in_dim, n=1):
         super().__init__()
@@ -180,8 +194,8 @@ class PatchDiscriminator(nn.Module):
 
 # ============================================================================ 3. Planner
 class Planner(nn.Module):
-    """The cVAE of Fig. 1. Inputs are normalised state vectors (B, D) for `state`, or
-    agentview frames (B, 84, 84, 3) uint8 for `image`, for s_t, g and each of the n_sub
+    """The cVAE of Fig. 1. Inputs are normalised state vectors (B, D) for `state`, or both
+    cameras' frames (B, C, 84, 84, 3) uint8 for `image`, for s_t, g and each of the n_sub
     subgoals (n_sub = 2 for a dual definition: one latent, both reconstructed)."""
 
     def __init__(self, obs_dim, n_sub, cfg, image=False, embed_dim=0):
@@ -189,10 +203,11 @@ class Planner(nn.Module):
         super().__init__()
         latent, hidden = cfg.latent, tuple(cfg.hidden)
         self.image, self.n_sub, self.sigma, self.latent = image, n_sub, cfg.sigma, latent
+        self.cams = len(data.IMAGE_KEYS) if image else 1
         if image:
-            # Sec. IV-B: one encoder shared by the observation, subgoal and goal images
-            self.encoder = subgoals.FrameEncoder(embed_dim)
-            feat = embed_dim
+            # Sec. IV-B: one encoder shared by the observation, subgoal and goal images (each camera's)
+            self.encoder = CameraEncoder(embed_dim)
+            feat = self.cams * embed_dim
         else:
             self.encoder = nn.Identity()
             feat = obs_dim
@@ -200,7 +215,7 @@ class Planner(nn.Module):
         self.posterior = mlp([n_sub * feat + cond, *hidden], 2 * latent)
         self.prior = GMMPrior(cond, hidden, latent, cfg.modes)
         if image:
-            self.decoder = nn.Sequential(mlp([latent + cond, *hidden], hidden[-1]), ImageDecoder(hidden[-1], n_sub))
+            self.decoder = nn.Sequential(mlp([latent + cond, *hidden], hidden[-1]), ImageDecoder(hidden[-1], n_sub * self.cams))
         else:
             self.decoder = mlp([latent + cond, *hidden[::-1]], n_sub * obs_dim)
 
@@ -208,16 +223,19 @@ class Planner(nn.Module):
         return torch.cat([self.encoder(s), self.encoder(g)], -1)            # (B, 2F)
 
     def decode(self, l, c):
-        """Predicted subgoal(s): (B, n_sub, D) states, or (B, n_sub, 84, 84, 3) frames in [0, 1]."""
+        """Predicted subgoal(s): (B, n_sub, D) states, or (B, n_sub, C, 84, 84, 3) frames in [0, 1]."""
         out = self.decoder(torch.cat([l, c], -1))
-        return out if self.image else out.view(len(l), self.n_sub, -1)
+        return out.reshape(len(l), self.n_sub, self.cams, 84, 84, 3) if self.image else out.view(len(l), self.n_sub, -1)
 
-    def forward(self, s, g, sub, beta):
-        """s, g: (B, ...); sub: (B, n_sub, ...). Returns l_t (B, Z) sampled from the posterior
-        (the policy reads it in training) and the loss terms."""
+    def forward(self, s, g, sub, beta, policy_latent="posterior"):
+        """s, g: (B, ...); sub: (B, n_sub, ...). Returns the latent the policy reads in
+        training, the loss, its terms and the reconstruction. policy_latent (05's
+        --train-latent, docs/models.md): posterior (l_t ~ q, the policy's gradient reaching
+        q), detached (l_t ~ q, no gradient), prior (l_t ~ p(l | s_t, g), a sample) or mode
+        (the prior's top-mode mean, what a rollout uses; for validation)."""
         c = self.condition(s, g)                                             # (B, 2F)
         B = len(c)
-        e_sub = self.encoder(sub.flatten(0, 1)).view(B, -1)                  # (B, n_sub F)
+        e_sub = self.encoder(sub.flatten(0, 1)).view(B, -1)                  # (B, n_sub C F) images, (B, n_sub D) states
         q_mu, q_logvar = self.posterior(torch.cat([e_sub, c], -1)).chunk(2, -1)
         q_logvar = q_logvar.clamp(LOGVAR_MIN, LOGVAR_MAX)
         # reparameterisation: l_t = mu + sigma * eps
@@ -227,23 +245,35 @@ class Planner(nn.Module):
         # Eq. (11), first term: -log p(g(s_t) | l_t, s_t, g), Gaussian with std sigma (up to a constant)
         nll = 0.5 * (((recon - target) / self.sigma) ** 2).flatten(1).sum(-1).mean()
         # Eq. (11), second term: beta KL(q || p_GMM), single-sample estimate
-        kl = kl_single_sample(l, q_mu, q_logvar, *self.prior(c)).mean()
+        prior = self.prior(c)
+        kl = kl_single_sample(l, q_mu, q_logvar, *prior).mean()
         info = {"recon": nll, "kl": kl, "mse": ((recon - target) ** 2).mean()}
-        return l, nll + beta * kl, info, recon
+        if policy_latent not in LATENTS:
+            raise ValueError(f"policy_latent {policy_latent!r} is not one of {LATENTS}")
+        l_pol = (l if policy_latent == "posterior" else l.detach() if policy_latent == "detached"
+                 else prior_latent(*prior, sample=policy_latent == "prior"))
+        return l_pol, nll + beta * kl, info, recon
 
     @torch.inference_mode()
     def plan(self, s, g, sample=False, decode=True):
         """l_t from the prior p(l | s_t, g): the mean of the most probable mode, or a sample
         (mode by its weight, then the Gaussian). Returns (l_t (B, Z), decoded subgoals or None)."""
         c = self.condition(s, g)
-        logits, mu, logvar = self.prior(c)
-        if sample:
-            k = torch.distributions.Categorical(logits=logits).sample()      # (B,)
-            pick = torch.arange(len(k))
-            l = mu[pick, k] + torch.exp(0.5 * logvar[pick, k]) * torch.randn_like(mu[pick, k])
-        else:
-            l = mu[torch.arange(len(mu)), logits.argmax(-1)]                 # (B, Z)
+        l = prior_latent(*self.prior(c), sample=sample)
         return l, (self.decode(l, c) if decode else None)
+
+
+LATENTS = ("posterior", "detached", "prior", "mode")   # what Planner.forward can hand the policy
+
+
+def prior_latent(logits, mu, logvar, sample):
+    """A latent from the GMM prior: the mean of its most probable mode, or a sample (a mode
+    by its weight, then its Gaussian, reparameterised: a gradient reaches that mode's mu, sigma)."""
+    pick = torch.arange(len(mu))
+    if not sample:
+        return mu[pick, logits.argmax(-1)]                                   # (B, Z)
+    k = torch.distributions.Categorical(logits=logits).sample()              # (B,)
+    return mu[pick, k] + torch.exp(0.5 * logvar[pick, k]) * torch.randn_like(mu[pick, k])
 
 
 def discriminator_losses(disc, fake, real):

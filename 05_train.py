@@ -44,6 +44,7 @@ from tqdm import tqdm
 import artifacts
 import cli
 import tasks
+import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -75,6 +76,8 @@ class Args:
     """windows per step, image observations"""
     lr: cli.Positive = 1e-4
     """Adam learning rate (robomimic)"""
+    train_latent: str = "posterior"
+    """the l_t the policy reads in training: posterior (its gradient reaching q, docs/models.md) | detached | prior (a sample)"""
     dataset: str = ""
     """dataset path (default data/<task>[_image].hdf5, data/<task>[_image]_paper.hdf5 at the paper scale)"""
     run: str = ""
@@ -101,7 +104,7 @@ class Args:
 # The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
 SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
     "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "planner": {"hidden": (256, 256)},
+    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "planner": {"hidden": (256, 256), "gan_weight": 0.0},
                "policy_net": {"hidden": 256, "image_hidden": 400}},
 }
 
@@ -113,10 +116,15 @@ def at_scale(scale, cls=None, **changes):
     return cli.override(cli.override((cls or Args)(), SCALES[scale]), {"scale": scale, **changes})
 
 
+TRAIN_LATENTS = cvae.LATENTS[:3]    # posterior, detached, prior ("mode" is the rollouts' latent, for validation)
+
+
 def resolve(args):
     """Names made canonical (paper spellings, MimicGen env names), once, where a user gives them."""
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
+    if args.train_latent not in TRAIN_LATENTS:
+        raise UserError(f"unknown --train-latent {args.train_latent!r}; choose one of: {', '.join(TRAIN_LATENTS)}.")
     return dataclasses.replace(args, task=tasks.resolve(args.task), policy=subgoals.canonical(args.policy))
 
 
@@ -150,7 +158,10 @@ def prepare(args):
         n = sum(len(v) for k, v in data.masks(f).items() if k != "failed")
     if n != args.demos:   # not an error (a MimicGen file has its own count), but never silent
         print(f"note: {args.dataset} holds {n} demos; --demos {args.demos} only sizes a new collection")
-    subgoals.label(args.dataset, args.subgoals, args.device)   # a no-op when up to date
+    defs = subgoals.parts(args.policy)
+    if args.obs == "image" and defs:   # the image planner's encoder starts from the VIP one (Sec. IV-B)
+        defs = defs + list(subgoals.VISUAL)
+    subgoals.label(args.dataset, args.subgoals, args.device, defs)   # a no-op when up to date
     return env_args
 
 
@@ -178,17 +189,19 @@ def load_arrays(args, split="train", stats=None):
 
 def make_batch(d, starts, image, device):
     """One training batch from window starts: a single fancy-index gather per array.
-    state: s (B, T, D), g (B, T, D), sub (B, T, n_sub, D); image: the same as agentview
-    frames (uint8), plus both cameras and proprio for the policy."""
+    state: s (B, T, D), g (B, T, D), sub (B, T, n_sub, D); image: the same as both cameras'
+    frames (uint8, a camera axis C after T or n_sub), plus the policy's observation."""
     a = d["arrays"]
     rows, mask = d["seq"].rows(starts)                                    # (B, T)
     g_rows, s_rows = a["goal_row"][rows], a["sub_rows"][rows]                # (B, T), (B, T, n_sub)
-    src = a["agentview_image"] if image else a["x"]
-    out = {"s": src[rows], "g": src[g_rows], "sub": src[s_rows], "actions": a["actions"][rows], "pad_mask": mask}
+    # the planner's s_t, g and subgoals: normalised state, or both cameras' frames (B, T, [n_sub,] C, 84, 84, 3)
+    src = (lambda r: np.stack([a[k][r] for k in data.IMAGE_KEYS], r.ndim)) if image else (lambda r: a["x"][r])
+    out = {"s": src(rows), "g": src(g_rows), "sub": src(s_rows), "actions": a["actions"][rows], "pad_mask": mask}
     if image:
         out["obs"] = {"proprio": a["proprio"][rows], **{k: a[k][rows] for k in data.IMAGE_KEYS}}
-        # VIP tuples (o_0, o_t, o_t+1, g) from each window's first two steps (time-I policies)
-        out["vip"] = np.stack([src[a["first_row"][rows[:, 0]]], src[rows[:, 0]], src[rows[:, 1]], src[g_rows[:, 0]]])
+        # VIP tuples (o_0, o_t, o_t+1, g) of agentview frames from each window's first two steps (time-I policy)
+        av = a["agentview_image"]
+        out["vip"] = np.stack([av[a["first_row"][rows[:, 0]]], av[rows[:, 0]], av[rows[:, 1]], av[g_rows[:, 0]]])
     else:
         out["obs"] = out["s"]
     return to_torch(out, device)
@@ -216,31 +229,35 @@ def build_models(args, dims):
         cond_dim = args.planner.latent
     else:   # goal-conditioned baseline: the policy reads the goal itself
         feat = args.policy_net.image_feat
-        goal_enc = subgoals.FrameEncoder(feat) if image else torch.nn.Identity()
-        cond_dim = feat if image else dims["obs_dim"]
+        goal_enc = cvae.CameraEncoder(feat) if image else torch.nn.Identity()
+        cond_dim = len(data.IMAGE_KEYS) * feat if image else dims["obs_dim"]
     policy = gmm_rnn.Policy(dims["proprio_dim"] if image else dims["obs_dim"], cond_dim, args.policy_net, image)
-    disc = cvae.PatchDiscriminator() if image and planner is not None else None
+    disc = cvae.PatchDiscriminator() if image and planner is not None and args.planner.gan_weight > 0 else None
     return {"planner": planner, "goal_encoder": goal_enc, "policy": policy, "disc": disc}
 
 
-def joint_loss(models, batch, beta, args):
-    """L = L_policy + L_planner (Eq. 11) [+ GAN + VIP]; returns (total, terms, d_loss)."""
+def joint_loss(models, batch, beta, args, latent=None):
+    """L = L_policy + L_planner (Eq. 11) [+ GAN + VIP]; returns (total, terms, d_loss).
+    latent: the l_t the policy reads (default --train-latent; cvae.LATENTS)."""
     B, T = batch["pad_mask"].shape
     flat = lambda v: v.flatten(0, 1)
     terms, d_loss = {}, None
     image, cfg = args.obs == "image", args.planner
     if models["planner"] is not None:
-        l, planner_loss, info, recon = models["planner"](flat(batch["s"]), flat(batch["g"]), flat(batch["sub"]), beta)
+        l, planner_loss, info, recon = models["planner"](flat(batch["s"]), flat(batch["g"]), flat(batch["sub"]), beta,
+                                                      latent or args.train_latent)
         terms.update(recon=info["recon"], kl=info["kl"])
         cond = l.view(B, T, -1)                                              # l_t, (B, T, Z)
         total = planner_loss
-        if image and cfg.gan_weight > 0:
-            g_loss, d_loss = cvae.discriminator_losses(models["disc"], flat(recon), batch["sub"].flatten(0, 2).float() / 255)
+        if image and cfg.gan_weight > 0:   # Sec. IV-B: a patch GAN on every decoded subgoal frame
+            g_loss, d_loss = cvae.discriminator_losses(models["disc"], recon.flatten(0, 2),
+                                                       batch["sub"].flatten(0, 3).float() / 255)
             terms["gan"] = g_loss
             total = total + cfg.gan_weight * g_loss
-        if image and "time-1" in subgoals.parts(args.policy) and cfg.vip_weight > 0:
-            # Sec. IV-B: the VIP loss keeps the time-I embedding smooth and goal-directed
-            phi = models["planner"].encoder(batch["vip"].flatten(0, 1)).view(4, B, -1)
+        if image and args.policy == "time-1" and cfg.vip_weight > 0:
+            # Sec. IV-B: "VIP loss is applied in the time-I method" to keep its embedding smooth and
+            # goal-directed; the duals, which also hold a time-I subgoal, are read as not included
+            phi = models["planner"].encoder.frame(batch["vip"].flatten(0, 1)).view(4, B, -1)
             terms["vip"] = subgoals.vip_loss(*phi, args.subgoals.vip_gamma)
             total = total + cfg.vip_weight * terms["vip"]
     else:
@@ -305,14 +322,19 @@ def plot_losses(csv_path, png_path):
     if not rows:
         return
     cols = [c for c in rows[0] if c not in ("step", "beta", "time_s") and any(r[c] for r in rows)]   # no valid split: no valid_nll
-    fig, axes = plt.subplots(1, len(cols), figsize=(3.2 * len(cols), 2.8))
+    panels = [[c] for c in cols if not c.startswith("valid_nll")] + ([[c for c in cols if c.startswith("valid_nll")]]
+                                                                     if any(c.startswith("valid_nll") for c in cols) else [])
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8))
     step = [int(r["step"]) for r in rows]
-    for ax, c in zip(np.atleast_1d(axes), cols):
-        y = np.array([float(r[c]) if r[c] else np.nan for r in rows])
-        ax.plot(step, y)
+    for ax, panel in zip(np.atleast_1d(axes), panels):
+        for c in panel:                          # the validation NLL with each latent, in one panel
+            y = np.array([float(r[c]) if r[c] else np.nan for r in rows])
+            ax.plot(step, y, label=c.replace("valid_nll_", "") if len(panel) > 1 else None)
         if np.nanmin(y) > 0 and np.nanmax(y) > 100 * np.nanmin(y):
             ax.set_yscale("log")                 # the reconstruction term falls by orders of magnitude
-        ax.set(title=c, xlabel="step")
+        ax.set(title="valid_nll" if len(panel) > 1 else panel[0], xlabel="step")
+        if len(panel) > 1:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     data.save_figure(fig, png_path, 100, say=False)
 
@@ -364,12 +386,11 @@ def train_locked(args, ckpt_path, csv_path):
     batch_size = args.image_batch if image else args.batch
     dims = data_dims(train_set)
     models = build_models(args, dims)
-    vip = subgoals.vip_weights_path(args.dataset)
-    if image and models["planner"] is not None and os.path.exists(vip) and ck is None:
-        # Sec. IV-B: the shared encoder starts from the VIP-trained one of 02_subgoals.py
-        models["planner"].encoder.load_state_dict(
-            artifacts.read(vip, lambda p: torch.load(p, map_location="cpu", weights_only=True), "VIP weights file"))
-        print(f"planner image encoder initialised from {vip}")
+    vip_path = vip.weights_path(args.dataset)
+    if image and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
+        # Sec. IV-B: the shared encoder starts from the VIP-trained one (vip.py, trained when labelling)
+        models["planner"].encoder.frame.load_state_dict(vip.load_weights(vip_path)[0])
+        print(f"planner image encoder initialised from {vip_path}")
     for m in built(models):
         m.to(args.device).train()
     opts = {"main": torch.optim.Adam(trainable(models), lr=args.lr)}
@@ -411,7 +432,7 @@ def train_locked(args, ckpt_path, csv_path):
                 opts["disc"].step()
             if step % args.log_every == 0 or step == args.steps - 1:
                 row = {"step": step, "beta": beta, "time_s": round(time.time() - t0, 1),
-                       **terms, "valid_nll": valid_nll(models, valid, valid_starts, args)}
+                       **terms, **valid_nll(models, valid, valid_starts, args)}
                 artifacts.append_log(csv_path, row)
                 bar.set_postfix(nll=f"{row['policy_nll']:.2f}", **({"recon": f"{row['recon']:.1f}"} if "recon" in row else {}))
             if (step + 1) % args.ckpt_every == 0 or stop:
@@ -427,18 +448,28 @@ def train_locked(args, ckpt_path, csv_path):
     return ckpt_path
 
 
+VALID_LATENTS = {"posterior": "valid_nll_posterior", "mode": "valid_nll_mode", "prior": "valid_nll_sample"}
+
+
 @torch.no_grad()
 def valid_nll(models, valid, starts, args):
+    """Validation action NLL with each latent: the posterior's (as trained by default) and the
+    two a rollout can act on, the prior's top-mode mean and a prior sample (06's --act-latent).
+    The gap between them is the train/act mismatch of docs/models.md."""
     if valid is None:
-        return ""
+        return {col: "" for col in VALID_LATENTS.values()}
     for m in built(models):
         m.eval()
     torch_state = torch.get_rng_state()          # keep the training RNG stream untouched
-    _, terms, _ = joint_loss(models, make_batch(valid, starts, args.obs == "image", args.device), args.planner.beta, args)
+    batch = make_batch(valid, starts, args.obs == "image", args.device)
+    out = {}
+    for latent, col in VALID_LATENTS.items():    # the goal baseline has no latent: one value, three times
+        _, terms, _ = joint_loss(models, batch, args.planner.beta, args, latent)
+        out[col] = round(float(terms["policy_nll"]), 4)
     torch.set_rng_state(torch_state)
     for m in built(models):
         m.train()
-    return float(terms["policy_nll"])
+    return out
 
 
 # ============================================================================ 7. Agent
@@ -466,7 +497,7 @@ class Agent:
             return x, x
         prop = torch.as_tensor(data.obs_vector(obs, self.stats, gmm_rnn.PROPRIO_KEYS), device=self.device)
         frames = {k: torch.as_tensor(np.ascontiguousarray(obs[k]), device=self.device) for k in data.IMAGE_KEYS}
-        return frames["agentview_image"], {"proprio": prop, **frames}
+        return torch.stack([frames[k] for k in data.IMAGE_KEYS]), {"proprio": prop, **frames}   # (C, 84, 84, 3)
 
     def reset(self, goal_obs):
         self.g, _ = self._inputs(goal_obs)

@@ -68,8 +68,8 @@ class Args(training.Args):
     """rollout horizon (0: the task's, MimicGen's eval horizon)"""
     eta: cli.NonNegative = 0.1
     """fluctuation threshold on the drop in subgoal progress (reconstructed measure)"""
-    sample: bool = False
-    """sample l_t from the prior (mode by weight, then Gaussian) instead of its top mode's mean"""
+    act_latent: str = "mode"
+    """the l_t a rollout acts on: mode (the prior's top-mode mean) | sample (a prior sample: mode by weight, then Gaussian)"""
     video: cli.Natural = 0
     """also write this many rollout videos (MP4) to results/videos"""
     results: str = "results"
@@ -178,45 +178,61 @@ class ProgressMap:
         return f.reshape(len(f), 21, 4, 21, 4, 3).mean((2, 4)).reshape(len(f), -1)
 
     def __call__(self, subgoals):
-        """subgoals: (n_sub, D) states or (n_sub, 84, 84, 3) frames -> (n_sub,) progress."""
-        q = torch.as_tensor(self._small(subgoals.cpu().numpy()) if self.image else subgoals.cpu().float())
+        """subgoals: (n_sub, D) states or (n_sub, C, 84, 84, 3) frames (agentview first) -> (n_sub,) progress."""
+        q = torch.as_tensor(self._small(subgoals[:, 0].cpu().numpy()) if self.image else subgoals.cpu().float())
         return self.progress[torch.cdist(q, self.frames).argmin(1).numpy()]
 
 
-def initial_state(env, seed, i):
-    """Reset the env to rollout (seed, i)'s initial state: the draw depends on nothing else."""
-    env.rng = np.random.default_rng([seed, i, SEED_TAG])
+MAX_DRAWS = 20        # a trial whose expert fails this often in a row stops the evaluation (a broken expert)
+
+
+def initial_state(env, seed, i, draw=0):
+    """Reset the env to trial (seed, i)'s initial state, draw `draw`: the draw depends on nothing else."""
+    env.rng = np.random.default_rng([seed, i, draw, SEED_TAG])
     return env.reset()
 
 
-def expert_run(env, expert_cls, seed, i, keep=False):
-    """The scripted expert from trial i's initial state: (observations, success). Its last
-    observation is the trial's goal; keep=False keeps only that one."""
-    obs = initial_state(env, seed, i)
-    expert = expert_cls(env, np.random.default_rng([seed, i, SEED_TAG, 1]))
-    run, ok = [obs], False
+def expert_run(env, expert_cls, seed, i, draw=0, keep=False):
+    """The scripted expert from trial (seed, i)'s initial state: (observations, success).
+    Observations are recorded before each action, as a demo stores them, so the last one
+    is the trial's goal in the training goal's convention (docs/evaluation.md: the state
+    before the final action). keep=False keeps only that one."""
+    obs = initial_state(env, seed, i, draw)
+    expert = expert_cls(env, np.random.default_rng([seed, i, draw, SEED_TAG, 1]))
+    run, ok = [], False
     for _ in range(env.horizon):
         a = expert.act()
         if a is None:
             break
-        obs, _, done, info = env.step(a)
-        if keep:
+        if keep or not run:
             run.append(obs)
         else:
             run[-1] = obs
+        obs, _, done, info = env.step(a)
         ok = bool(info["success"])
         if done:
             break
-    return run, ok
+    return run or [obs], ok
+
+
+def trial_goal(env, expert_cls, seed, i):
+    """Trial (seed, i)'s goal: the expert's run from draw 0 of its initial state; a draw whose
+    expert fails is replaced by the next draw (1, 2, ...), so no failed end state is ever a
+    goal. Deterministic in (seed, i) alone. Returns (goal observation, draw)."""
+    for draw in range(MAX_DRAWS):
+        run, ok = expert_run(env, expert_cls, seed, i, draw)
+        if ok:
+            return run[-1], draw
+    raise RuntimeError(f"the scripted expert failed {MAX_DRAWS} draws in a row for trial ({seed}, {i}); "
+                       f"check the task's expert with bench/expert_success.py.")
 
 
 def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
     """One evaluation rollout. Returns its record; `frames` (a list) collects video frames."""
-    # the goal: the scripted expert's final observation from this initial state
-    run, expert_ok = expert_run(env, expert_cls, seed, i)
-    goal_obs = run[-1]
+    # the goal: the scripted expert's final observation from this initial state (a failed expert: the next draw)
+    goal_obs, draw = trial_goal(env, expert_cls, seed, i)
     # restart from the same state and let the agent act
-    obs = initial_state(env, seed, i)
+    obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
     agent.reset(goal_obs)
     success, progress, steps, n_done = False, [], 0, 0
@@ -231,15 +247,21 @@ def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
         success = bool(info["success"])
         if done:
             break
-    return {"i": i, "success": int(success), "steps": steps, "expert_success": int(expert_ok),
+    # draw: how many failed expert draws this trial replaced (expert success = trials / (trials + draws))
+    return {"i": i, "success": int(success), "steps": steps, "draw": draw,
             "fluctuations": fluctuations(progress) if progress else 0, "progress": progress}
+
+
+def expert_success(rollouts):
+    """The scripted expert's success rate over every draw a cell's trials made."""
+    return len(rollouts) / (len(rollouts) + sum(r["draw"] for r in rollouts)) if rollouts else float("nan")
 
 
 # ============================================================================ 3. Workers
 _W = {}
 
 
-def _init_worker(ckpt, task, eta, horizon, sample=False):
+def _init_worker(ckpt, task, eta, horizon, sample):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     import tasks
@@ -257,11 +279,11 @@ def _run(job):
     return r
 
 
-def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, sample=False):
+def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode"):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
     are the same single-thread ones whatever the count); results in job order."""
     ctx = mp.get_context("spawn")
-    with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon, sample)) as pool:
+    with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon, act_latent == "sample")) as pool:
         return list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout"))
 
 
@@ -274,12 +296,14 @@ def train_args(args):
 def evaluate(args):
     """Train if needed, then evaluate every seed not yet in the store; returns the records.
     Names must be canonical (`training.resolve`); workers 0 means all cores."""
+    if args.act_latent not in ("mode", "sample"):
+        raise UserError(f"unknown --act-latent {args.act_latent!r}; choose mode or sample.")
     args = dataclasses.replace(args, workers=args.workers or os.cpu_count() or 1)
     targs = train_args(args)
     ckpt = os.path.join(targs.run, "checkpoint.pt")
     training.train(targs)                  # a no-op when the checkpoint is complete
     outcome, key = record_key(args, targs.dataset)
-    scale = args.scale + ("-sample" if args.sample else "")   # sampled latents: a row of their own
+    scale = args.scale + ("-sample" if args.act_latent == "sample" else "")   # sampled latents: a row of their own
     records = []
     for seed in range(args.seeds):
         path = cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed)
@@ -290,16 +314,18 @@ def evaluate(args):
             if rec is None:
                 t0 = time.time()
                 outs = run_rollouts(ckpt, args.task, [(seed, i) for i in range(args.rollouts)], args.workers,
-                                    args.eta, f"{args.policy} {args.task} seed {seed}", args.horizon, args.sample)
+                                    args.eta, f"{args.policy} {args.task} seed {seed}", args.horizon, args.act_latent)
                 rec = write_json(path, {
                     "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
                     "key": key, "outcome": outcome, "commit": commit(), "args": dataclasses.asdict(args),
                     "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
-                    "eta": args.eta, "wall_s": round(time.time() - t0, 1), "rollouts": outs})
+                    "expert_success": expert_success(outs), "eta": args.eta,
+                    "wall_s": round(time.time() - t0, 1), "rollouts": outs})
         records.append(rec)
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
-          f"({args.seeds} seeds x {args.rollouts} rollouts)")
+          f"({args.seeds} seeds x {args.rollouts} rollouts; the expert that gives the goals succeeded in "
+          f"{expert_success(sum((r['rollouts'] for r in records), [])):.2f} of its runs)")
     if args.video:
         write_videos(args, ckpt)
     return records
@@ -326,43 +352,63 @@ def mark_extremes(means, stds):
             int(worst) if m[order[1]] - m[worst] > stds[worst] else None)
 
 
+def cell_text(m, s, best, worst):
+    t = "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
+    return f"**{t}**" if best else f"{t} (worst)" if worst else t
+
+
 def table(args):
+    """Table I from the records: a row per task, obs, scale and settings (success mean ± std over
+    seeds), the expert's success per row, and an average row per modality, scale and protocol
+    (mean ± std over tasks, as the paper's), over the tasks that every column has."""
     cells = load_cells(args.results)
     if not cells:
         raise UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
-    groups = {}
+    groups, protocol = {}, {}
     for c in cells:   # a row per task, obs, scale and settings: records of other settings never mix
-        same = cli.digest({k: v for k, v in c.get("outcome", {}).items() if k != "policy"}, 6)
-        row = (c["task"], c["obs"], c["scale"], same)
+        outcome = {k: v for k, v in c.get("outcome", {}).items() if k != "policy"}
+        row = (c["task"], c["obs"], c["scale"], cli.digest(outcome, 6))
         groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
+        # the settings but the task's own (its name, its dataset): rows that average together
+        protocol[row] = cli.digest({k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")}, 6)
     several = {row[:3] for row in groups if sum(r[:3] == row[:3] for r in groups) > 1}
     name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{f' [{v}]' if (t, o, sc) in several else ''}"
     cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
-    lines = ["| task | obs | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
-    grid = np.full((len(groups), len(cols)), np.nan)
-    for r, ((task, obs, scale, v), per) in enumerate(sorted(groups.items())):
+    lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
+    rows = sorted(groups)
+    grid = np.full((len(rows), len(cols)), np.nan)
+    for r, row in enumerate(rows):
+        per = groups[row]
         stats = [summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
-        have = [j for j, s in enumerate(stats) if np.isfinite(s[0])]
-        b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
-        cells_txt = []
-        for j, (m, s) in enumerate(stats):
-            grid[r, j] = m
-            t = "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
-            if b is not None and j == have[b]:
-                t = f"**{t}**"
-            if w is not None and j == have[w]:
-                t = f"{t} (worst)"
-            cells_txt.append(t)
-        lines.append(f"| {name(task, obs, scale, v)} | {obs} | " + " | ".join(cells_txt) + " |")
-    lines.append("| average | | " + " | ".join(f"{np.nanmean(grid[:, j]):.2f}" for j in range(len(cols))) + " |")
+        grid[r] = [m for m, _ in stats]
+        expert = expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
+        lines.append(f"| {name(*row)} | {row[1]} | " + marked(stats) + f" | {expert:.2f} |")
+    averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
+    for obs, scale, proto in averages:
+        members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
+        present = [j for j in range(len(cols)) if np.isfinite(grid[members, j]).any()]
+        common = [r for r in members if np.isfinite(grid[r, present]).all()]   # tasks every column has
+        tag = f" [{proto}]" if sum(a[:2] == (obs, scale) for a in averages) > 1 else ""
+        label = f"average ({scale}{tag}, {len(common)} of {len(members)} tasks)"
+        stats = [(grid[common, j].mean(), grid[common, j].std()) if common and j in present else (np.nan, 0.0)
+                 for j in range(len(cols))]
+        lines.append(f"| {label} | {obs} | " + (marked(stats) if common else " | ".join(["n/a"] * len(cols))) + " | |")
     fl = fluctuation_summary(cells)
     text = "\n".join(lines) + "\n\n" + fl + "\n"
     os.makedirs(args.results, exist_ok=True)
     with open(os.path.join(args.results, "table.md"), "w") as f:
         f.write(text)
-    heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in sorted(groups)], os.path.join(args.results, "table.png"))
+    heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], os.path.join(args.results, "table.png"))
     print(text)
     return text
+
+
+def marked(stats):
+    """A row's cells (mean ± std), the best bold and the worst marked by Table I's rule."""
+    have = [j for j, (m, _) in enumerate(stats) if np.isfinite(m)]
+    b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
+    return " | ".join(cell_text(m, s, b is not None and j == have[b], w is not None and j == have[w])
+                      for j, (m, s) in enumerate(stats))
 
 
 def fluctuation_summary(cells):
@@ -409,7 +455,7 @@ def video_frame(env, obs, agent, t, n_done, size=168):
     up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
     panels, names = [up(np.ascontiguousarray(obs["agentview_image"][::-1]))], ["observation"]
     if agent.subgoal is not None and agent.image:
-        panels += [up((sg[::-1] * 255).clip(0, 255).astype(np.uint8)) for sg in agent.subgoal[0].cpu().numpy()]
+        panels += [up((sg[0][::-1] * 255).clip(0, 255).astype(np.uint8)) for sg in agent.subgoal[0].cpu().numpy()]
         names += [f"{p} subgoal (decoded)" for p in agent.parts]
     elif agent.subgoal is not None and getattr(agent, "render_subgoal", None):
         panels += [up(agent.render_subgoal(sg)) for sg in agent.subgoal[0]]
@@ -447,7 +493,7 @@ def write_videos(args, ckpt):
     import imageio
     import tasks
     Env, Expert = tasks.get(args.task)
-    agent = training.Agent(ckpt, sample=args.sample)
+    agent = training.Agent(ckpt, sample=args.act_latent == "sample")
     env = Env(use_camera_obs=True, horizon=args.horizon or None)
     if not agent.image and agent.models["planner"] is not None:
         agent.render_subgoal = SubgoalRenderer(agent, Env)

@@ -6,8 +6,8 @@ it around an obstacle box on the way (tasks/push.py: `push1`, `push2`; the robot
 away from the box, makes contact and pushes, with non-prehensile contact throughout).
 Here the robot, camera and boxes are robosuite's, the demonstrations are the scripted
 expert's (01_data.py), and every policy is trained (05_train.py) and tested (06_eval.py's
-seeded rollouts: trial i starts from rng([seed, i, 2026]), the expert's final frame is the
-goal) exactly as in the simulated study; only the data budget is the paper's real one.
+seeded rollouts: trial i starts from rng([seed, i, draw, 2026]), the expert's final frame is the
+goal, a failed expert run is redrawn) exactly as in the simulated study; only the data budget is the paper's real one.
 
     Table II (paper, real robot, successes of 20):
     policy   goal time-I time-II visual-I visual-II language-I PDS-t2 PDS-v1 PDS-v2 PDS-l1
@@ -214,10 +214,10 @@ def table(args):
         ours = [f"{got[p, t]['successes']}/{len(got[p, t]['rollouts'])}" if (p, t) in got else "-" for t in task_list]
         paper = [f"{PAPER[p][list(TASKS).index(t)]}/20" for t in task_list]
         lines.append(f"| {NAMES[p]} | " + " | ".join(ours + paper) + " |")
-    # the trials' goals come from the scripted expert: how often it reached the goal itself
-    expert = [next((f"{sum(o['expert_success'] for o in r['rollouts'])}/{len(r['rollouts'])}"
+    # the trials' goals come from the scripted expert (a failed run is redrawn): how often it succeeded
+    expert = [next((f"{len(r['rollouts'])}/{len(r['rollouts']) + sum(o['draw'] for o in r['rollouts'])}"
                     for (_, t2), r in got.items() if t2 == t), "-") for t in task_list]
-    lines.append("| *scripted expert (gives the goals)* | " + " | ".join(expert + ["-"] * len(task_list)) + " |")
+    lines.append("| *scripted expert (gives the goals; its runs)* | " + " | ".join(expert + ["-"] * len(task_list)) + " |")
     text = "\n".join(lines) + "\n"
     os.makedirs(args.results, exist_ok=True)
     with open(os.path.join(args.results, f"table2_{args.obs}.md"), "w") as f:
@@ -268,7 +268,7 @@ def figure(args, columns=4):
     show = lambda ax, im, title: (ax.imshow(np.clip(im[::-1], 0, 1)), ax.set_title(title, fontsize=8), ax.axis("off"))
     for c, t in enumerate(at):
         agent.act(run[t])                                         # plans l_t, decodes g(s_t)
-        sub = agent.subgoal[0].cpu().numpy()                      # (n_sub, 84, 84, 3) in [0, 1]
+        sub = agent.subgoal[0, :, 0].cpu().numpy()                # agentview, (n_sub, 84, 84, 3) in [0, 1]
         show(axes[0, c], real[t], f"real frame, t={t}")
         for k in range(n_sub):
             show(axes[1 + k, c], sub[k], f"predicted {agent.parts[k]} subgoal")

@@ -84,7 +84,7 @@ def outcome(args, drop=()):
     out = {}
     for k, v in dataclasses.asdict(args).items():
         if k not in skip:
-            out.update({f"{k}.{k2}": v2 for k2, v2 in v.items()} if isinstance(v, dict) else {k: v})
+            out.update({f"{k}.{k2}": v2 for k2, v2 in v.items() if k2 not in skip} if isinstance(v, dict) else {k: v})
     return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
 
 

@@ -22,10 +22,10 @@ training = importlib.import_module("05_train")
 # The paper's (or its sources') defaults, by the chapter whose Args owns them. The names
 # in ALIASES are what the same number was called elsewhere before it had one home.
 PAPER_DEFAULTS = {
-    "02_subgoals.py": {"n": 10, "segments": 8, "uvd_gamma": 0.08, "min_interval": 18, "delta": 10,
+    "02_subgoals.py": {"n": 10, "uvd_gamma": 0.08, "min_interval": 18,
                        "vip_steps": 1500, "vip_batch": 24, "vip_dim": 32, "vip_lr": 3e-4, "vip_gamma": 0.98},
     "03_cvae.py": {"latent": 64, "modes": 10, "hidden": (300, 400), "beta": 1.0, "cycles": 4, "ratio": 0.5,
-                   "sigma": 0.1, "gan_weight": 0.0, "vip_weight": 1.0},
+                   "sigma": 0.1, "gan_weight": 1.0, "vip_weight": 1.0},
     "04_policy.py": {"hidden": 400, "image_hidden": 1000, "layers": 2, "modes": 5, "seq_len": 10,
                      "min_std": 1e-4, "eval_std": 1e-4, "image_feat": 64},
 }
@@ -104,7 +104,7 @@ def test_each_paper_default_is_defined_in_exactly_one_place():
         got = {f.name: f.default for f in dataclasses.fields(mod.Args)}
         for k, v in defaults.items():
             assert same(tuple(got[k]) if isinstance(got[k], list) else got[k], v), (chapter, k, got[k], v)
-    files = sorted(glob.glob(os.path.join(ROOT, "0*.py")) + glob.glob(os.path.join(ROOT, "tasks", "*.py"))
+    files = sorted(glob.glob(os.path.join(ROOT, "0*.py")) + [os.path.join(ROOT, "vip.py")] + glob.glob(os.path.join(ROOT, "tasks", "*.py"))
                    + glob.glob(os.path.join(ROOT, "bench", "*.py")))
     found = places(files)
     copies = []
@@ -140,7 +140,7 @@ def test_the_scales_are_overrides_of_the_chapter_defaults():
     assert paper.planner == cvae.Args() and paper.policy_net == gmm_rnn.Args() and paper.subgoals == subgoals.Args()
     changed = {f.name for f in dataclasses.fields(training.Args) if getattr(paper, f.name) != getattr(course, f.name)}
     assert changed == {"scale", "steps", "lr", "demos", "planner", "policy_net"}
-    assert course.planner == dataclasses.replace(cvae.Args(), hidden=(256, 256))
+    assert course.planner == dataclasses.replace(cvae.Args(), hidden=(256, 256), gan_weight=0.0)
     assert course.policy_net == dataclasses.replace(gmm_rnn.Args(), hidden=256, image_hidden=400)
     # a flag overrides the scale: the command line starts from at_scale, then parses
     assert training.scaled(training.Args, ["--scale", "paper"]).steps == 100_000 and training.scaled(training.Args, []).steps == 5000

@@ -79,21 +79,27 @@ def test_planner_dual_latent_and_prior_mode():
 
 
 def test_image_modality_joint_loss_has_every_term():
+    """Both cameras reach the planner (s_t, g, subgoals: (B, T, [n_sub,] C, 84, 84, 3)); the GAN
+    term is on, and the VIP term applies to the time-I policy only (Sec. IV-B)."""
     torch.manual_seed(0)
     B, L = 2, 3
-    args = cli.override(training.Args(policy="pds-l1", obs="image"), {
-        "planner": {"latent": 8, "modes": 3, "hidden": (16,), "gan_weight": 0.1},
-        "policy_net": {"image_hidden": 16, "layers": 1, "modes": 2}})
-    models = training.build_models(args, {"obs_dim": 20, "proprio_dim": 9})
     frames = lambda *shape: torch.randint(0, 256, (*shape, 84, 84, 3), dtype=torch.uint8)
-    batch = {"s": frames(B, L), "g": frames(B, L), "sub": frames(B, L, 2), "actions": torch.rand(B, L, 7) * 2 - 1,
-             "pad_mask": torch.ones(B, L, dtype=torch.bool), "vip": frames(4, B),
-             "obs": {"proprio": torch.randn(B, L, 9), "agentview_image": frames(B, L), "robot0_eye_in_hand_image": frames(B, L)}}
-    loss, terms, d_loss = training.joint_loss(models, batch, 1.0, args)
-    assert set(terms) == {"recon", "kl", "gan", "vip", "policy_nll"}
-    loss.backward()
-    d_loss.backward()
-    assert models["planner"].encoder.net[0].weight.grad.abs().sum() > 0    # the shared encoder learns
+    for policy, n_sub, want in [("pds-l1", 2, {"recon", "kl", "gan", "policy_nll"}),
+                                ("time-1", 1, {"recon", "kl", "gan", "vip", "policy_nll"})]:
+        args = cli.override(training.Args(policy=policy, obs="image"), {
+            "planner": {"latent": 8, "modes": 3, "hidden": (16,), "gan_weight": 0.1},
+            "policy_net": {"image_hidden": 16, "layers": 1, "modes": 2}})
+        models = training.build_models(args, {"obs_dim": 20, "proprio_dim": 9})
+        batch = {"s": frames(B, L, 2), "g": frames(B, L, 2), "sub": frames(B, L, n_sub, 2),
+                 "actions": torch.rand(B, L, 7) * 2 - 1, "pad_mask": torch.ones(B, L, dtype=torch.bool), "vip": frames(4, B),
+                 "obs": {"proprio": torch.randn(B, L, 9), "agentview_image": frames(B, L), "robot0_eye_in_hand_image": frames(B, L)}}
+        loss, terms, d_loss = training.joint_loss(models, batch, 1.0, args)
+        assert set(terms) == want, policy
+        loss.backward()
+        d_loss.backward()
+        assert models["planner"].encoder.frame.net[0].weight.grad.abs().sum() > 0    # the shared encoder learns
+        _, _, _, recon = models["planner"](batch["s"][:, 0], batch["g"][:, 0], batch["sub"][:, 0], 1.0)
+        assert recon.shape == (B, n_sub, 2, 84, 84, 3)                                # both cameras decoded
 
 
 def test_loss_guard_names_term_and_step(tmp_path):
@@ -190,14 +196,14 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
     path = str(tmp_path / "img.hdf5")
     data.write_dataset(path, eps, {"env_name": "Coffee_D0"}, valid_frac=0.5)
     subgoals.label(path, subgoals.Args(vip_steps=3))
-    vip = torch.load(subgoals.vip_weights_path(path), weights_only=True)
+    vip = subgoals.vip.load_weights(subgoals.vip.weights_path(path))[0]
     run = str(tmp_path / "run")
     training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2,
                        log_every=1, subgoals={"vip_steps": 3}))
     w0 = vip["net.0.weight"]
-    first = lambda r: torch.load(os.path.join(r, "checkpoint.pt"), weights_only=True)["models"]["planner"]["encoder.net.0.weight"]
+    first = lambda r: torch.load(os.path.join(r, "checkpoint.pt"), weights_only=True)["models"]["planner"]["encoder.frame.net.0.weight"]
     assert (first(run) - w0).abs().max() < 0.01                          # two Adam steps away from VIP's
-    fresh = cvae.Planner(10, 1, cvae.Args(), image=True, embed_dim=32).encoder.net[0].weight
+    fresh = cvae.Planner(10, 1, cvae.Args(), image=True, embed_dim=32).encoder.frame.net[0].weight
     assert (fresh - w0).abs().max() > 0.05                               # ... not from a fresh init
     # --resume on a run that has no checkpoint yet (how 06 and 07 make runs) starts from VIP too
     run_r = str(tmp_path / "run_resume")
@@ -208,7 +214,7 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
     o = {k: v[3] for k, v in eps[0]["obs"].items()}
     ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
     a = ag.act(o)
-    assert a.shape == (7,) and ag.subgoal.shape == (1, 2, 84, 84, 3)
+    assert a.shape == (7,) and ag.subgoal.shape == (1, 2, 2, 84, 84, 3)     # (B, n_sub, cameras, ...)
 
 
 def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():

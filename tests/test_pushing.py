@@ -32,8 +32,8 @@ def test_tiny_study_writes_table_ii_from_its_trials(tiny):
         ours, paper = [c.strip() for c in row.strip("|").split("|")[1:]]
         assert ours == f"{k}/2"
         assert paper == f"{pushing.PAPER[p][0]}/20"
-    k_expert = sum(o["expert_success"] for o in recs["goal"]["rollouts"])
-    assert f"| *scripted expert (gives the goals)* | {k_expert}/2 | - |" in text
+    runs = 2 + sum(o["draw"] for o in recs["goal"]["rollouts"])
+    assert f"| *scripted expert (gives the goals; its runs)* | 2/{runs} | - |" in text
     with open(os.path.join(args.results, "table2_state.md")) as f:
         assert f.read() == text
     assert os.path.getsize(os.path.join(args.results, "table2_state.png")) > 0
@@ -61,7 +61,7 @@ def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
     monkeypatch.setattr(training, "train", lambda targs: calls.append(targs.steps) or "ckpt")
     monkeypatch.setattr(training, "load_checkpoint", lambda path: {"step": 7})
     monkeypatch.setattr(evaluation, "run_rollouts", lambda ckpt, task, jobs, *a, **k: [
-        {"i": i, "success": 1, "steps": 3, "expert_success": 1, "fluctuations": 0, "progress": []} for _, i in jobs])
+        {"i": i, "success": 1, "steps": 3, "draw": 0, "fluctuations": 0, "progress": []} for _, i in jobs])
     other = dataclasses.replace(pushing.resolve(args), steps=7, results=args.results + "_other", policies="goal")
     rec = pushing.trials(other, "push1", "state", "goal")
     assert calls == [7] and rec["successes"] == 2 and rec["train_steps"] == 7
@@ -107,11 +107,12 @@ def test_a_run_longer_than_asked_is_an_error_not_a_silent_mismatch(tiny):
 
 def test_table_columns_from_hand_written_records(tmp_path):
     """Both tasks: each cell is k/n of its record, the paper columns are Table II's (Task 2
-    included), a policy missing on one task shows '-', and the expert row counts its goals."""
+    included), a policy missing on one task shows '-', and the expert row counts its runs
+    (a trial whose first expert run failed was redrawn: 3 goals from 4 runs)."""
     args = pushing.Table(results=str(tmp_path))
     outcomes = {("push1", "goal"): [1, 0, 1], ("push2", "goal"): [0, 0, 1], ("push2", "pds-l1"): [1, 1, 0]}
     for (task, policy), succ in outcomes.items():
-        rolls = [{"i": i, "success": s, "expert_success": int(task == "push1" or i > 0)} for i, s in enumerate(succ)]
+        rolls = [{"i": i, "success": s, "draw": int(task == "push2" and i == 0)} for i, s in enumerate(succ)]
         evaluation.write_json(evaluation.cell_path(args.results, task, "state", policy, "pushing", "hand", 0),
                      {"task": task, "obs": "state", "policy": policy, "scale": "pushing", "demos": 20,
                       "train_steps": pushing.STEPS["state"], "success_rate": sum(succ) / 3, "successes": sum(succ),
@@ -119,5 +120,5 @@ def test_table_columns_from_hand_written_records(tmp_path):
     text = pushing.table(args)
     assert "| Goal-Cond. | 2/3 | 1/3 | 1/20 | 0/20 |" in text
     assert "| PDS-l1 | - | 2/3 | 13/20 | 8/20 |" in text
-    assert "| *scripted expert (gives the goals)* | 3/3 | 2/3 | - | - |" in text
+    assert "| *scripted expert (gives the goals; its runs)* | 3/3 | 3/4 | - | - |" in text
     assert "Time-I" not in text

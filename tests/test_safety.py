@@ -47,7 +47,7 @@ def test_two_labellers_at_once_leave_one_good_sidecar(tmp_path):
     assert rc1 == rc2 == 0, err1 + err2
     assert "waiting for" in err1 + err2 and "up to date" in out1 + out2      # the second found it done
     demos = data.load_demos(path, ["robot0_eef_pos", "object"], "all")
-    want, _, _, _ = subgoals.label_all(demos, path, subgoals.Args(embedder="state"), has_images=False)
+    want, _ = subgoals.label_all(demos, path, subgoals.Args(embedder="state"))
     got = subgoals.load_labels(path, subgoals.SINGLE)
     for n in demos:
         for j, c in enumerate(subgoals.SINGLE):

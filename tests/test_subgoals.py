@@ -95,7 +95,7 @@ def test_vip_training_reduces_the_loss():
                     + rng.normal(0, 3, (12, 84, 84, 3))).clip(0, 255).astype(np.uint8)}
     torch.manual_seed(0)
     before = subgoals.vip_loss(*subgoals.FrameEncoder(32)(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
-    enc = subgoals.train_vip(frames, subgoals.Args(vip_steps=30, vip_batch=8))
+    enc = subgoals.vip.train_vip(frames, subgoals.Args(vip_steps=30, vip_batch=8))
     after = subgoals.vip_loss(*enc(torch.as_tensor(frames["d"][[0, 3, 4, 11]])).split(1), 0.98).item()
     assert after < before
 
@@ -134,7 +134,7 @@ def test_sidecar_round_trip_and_rerun_is_a_no_op(data, tmp_path, capsys):
     cfg = subgoals.Args(embedder="state")
     side = subgoals.label(path, cfg)
     demos = data.load_demos(path, ["robot0_eef_pos", "object"], "all")
-    want, _, _, _ = subgoals.label_all(demos, path, cfg, has_images=False)
+    want, _ = subgoals.label_all(demos, path, cfg)
     for c in subgoals.SINGLE:
         got = subgoals.load_labels(path, [c])
         for n in demos:

@@ -1,0 +1,206 @@
+"""The frame embedder of the visual subgoals (paper Sec. IV-A, IV-B): frames, a VIP-trained encoder.
+
+Visual-I and visual-II (02_subgoals.py) run UVD on an embedding of each demo's agentview
+frames, and the image planner's shared encoder (03_cvae.py) starts from the same
+encoder. This file gives both what they need, for any dataset:
+
+- **Frames.** An image dataset stores them. A state-only dataset (the paper's state rows)
+  stores the MuJoCo state of every step instead, so its frames are rendered by replaying
+  those states, once, and cached beside the dataset (`<stem>.frames.hdf5`). The visual
+  subgoals of a state row are then the paper's: chosen on frames, not on the state vector.
+- **The encoder.** VIP (Ma et al. 2023) trained on the dataset's own frames, cached beside
+  the dataset (`<stem>.vip.pt`) with the fingerprint of what it was trained on.
+
+Sections
+  1. Frames: stored, or rendered from the stored states (worker processes, cached)
+  2. The encoder: four stride-2 convolutions, and the VIP objective
+  3. Training and loading (cached), embedding
+
+Imports 01_data.py; imported by 02_subgoals.py (and through it by 03_cvae.py and 05_train.py).
+"""
+import importlib
+import multiprocessing as mp
+import os
+
+import h5py
+import numpy as np
+import torch
+import torch.nn as nn
+from tqdm import tqdm
+
+import artifacts
+
+data = importlib.import_module("01_data")
+CAMERA = "agentview_image"        # the camera UVD and VIP see (Sec. IV-A: visual subgoals)
+
+
+# ============================================================================ 1. Frames
+def frames_path(dataset):
+    return os.path.splitext(dataset)[0] + ".frames.hdf5"
+
+
+def has_frames(dataset):
+    with data.open_dataset(dataset) as f:
+        return CAMERA in f["data"][data.check_layout(f)[0]]["obs"]
+
+
+def _render_demo(job):
+    """Worker: one demo's agentview frames, rendered from its stored states. The task's
+    step() makes an observation a pure function of the state (tasks/base.py), so these
+    equal the frames an image collection stores for the same states."""
+    task, size, states, model_file = job
+    env = _RENDER.get((task, size))
+    if env is None:
+        import tasks
+        env = _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
+        env.reset()
+    if model_file and model_file != _RENDER.get("model"):
+        env.reset_from_xml_string(model_file)
+        _RENDER["model"] = model_file
+    out = np.empty((len(states), size, size, 3), np.uint8)
+    for t, s in enumerate(states):
+        env.sim.set_state_from_flattened(s)
+        env.sim.forward()
+        out[t] = env.sim.render(camera_name=CAMERA[: -len("_image")], width=size, height=size)
+    return out
+
+
+_RENDER = {}
+
+
+def render_frames(dataset, names, workers=2, size=84):
+    """{demo: (T, size, size, 3) uint8} agentview frames rendered by replaying the stored states."""
+    with data.open_dataset(dataset) as f:
+        a = data.env_args(f)
+        task = a.get("task") or a["env_name"]
+        jobs = [(task, size, f["data"][n]["states"][()], data.load_demo(f, n, [])["model_file"]) for n in names]
+    bar = dict(total=len(jobs), desc="render frames from states", unit="demo")
+    if workers > 1:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            out = list(tqdm(pool.imap(_render_demo, jobs), **bar))
+    else:
+        out = list(tqdm(map(_render_demo, jobs), **bar))
+        _RENDER.clear()
+    return dict(zip(names, out))
+
+
+def frames(dataset, names, workers=2):
+    """{demo: (T, 84, 84, 3) uint8}: the stored agentview frames, or, for a state-only
+    dataset, frames rendered from its states (rendered once, then read from the cache)."""
+    if has_frames(dataset):
+        demos = data.load_demos(dataset, [CAMERA], "all")
+        return {n: demos[n]["obs"][CAMERA] for n in names}
+    path, fp = frames_path(dataset), artifacts.fingerprint(dataset)
+
+    def reader(p):
+        with h5py.File(p, "r") as f:
+            if f.attrs["dataset"] != fp or any(n not in f[CAMERA] for n in names):
+                return None
+            return {n: f[f"{CAMERA}/{n}"][()] for n in names}
+    with artifacts.locked(path):
+        got = artifacts.read(path, reader, "rendered-frames cache")
+        if got is None:
+            got = render_frames(dataset, names, workers)
+            tmp = path + ".partial"
+            with h5py.File(tmp, "w") as f:
+                f.attrs["dataset"] = fp
+                for n, x in got.items():
+                    f.create_dataset(f"{CAMERA}/{n}", data=x, compression="lzf", chunks=(1, *x.shape[1:]))
+            os.replace(tmp, path)
+            print(f"wrote {path} ({sum(len(x) for x in got.values())} frames rendered from the stored states)")
+    return got
+
+
+# ============================================================================ 2. Encoder and VIP loss
+class FrameEncoder(nn.Module):
+    """(B, 84, 84, 3) uint8 frames -> (B, dim) embeddings: four stride-2 convs + a linear."""
+
+    def __init__(self, dim):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(3, 32, 5, 2, 2), nn.ReLU(),      # (B, 32, 42, 42)
+            nn.Conv2d(32, 64, 3, 2, 1), nn.ReLU(),     # (B, 64, 21, 21)
+            nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU(),     # (B, 64, 11, 11)
+            nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU(),     # (B, 64, 6, 6)
+            nn.Flatten(), nn.Linear(64 * 6 * 6, dim))
+
+    def forward(self, x):
+        return self.net(x.permute(0, 3, 1, 2).float() / 255.0 - 0.5)
+
+
+def vip_loss(phi_0, phi_t, phi_t1, phi_g, gamma, r=-1.0):
+    """VIP (Ma et al. 2023) with V(o, g) = -||phi(o) - phi(g)||:
+    L = (1 - gamma) E[-V(o_0, g)] + log E[exp(-(r + gamma V(o_{t+1}, g) - V(o_t, g)))]."""
+    V = lambda a, b: -torch.linalg.norm(a - b, dim=-1)                       # (B,)
+    term1 = (1 - gamma) * (-V(phi_0, phi_g)).mean()
+    x = -(r + gamma * V(phi_t1, phi_g) - V(phi_t, phi_g))                    # (B,)
+    term2 = torch.logsumexp(x, 0) - np.log(len(x))                           # log mean exp
+    return term1 + term2
+
+
+# ============================================================================ 3. Training, loading, embedding
+def train_vip(frames_, cfg, device="cpu"):
+    """Train a FrameEncoder with the VIP objective on a dataset's agentview frames
+    (cfg: 02_subgoals.Args). Each sample: one demo, a start s, a step t in [s, e), t+1,
+    and an end e > t (docs/subgoals.md).
+    DEVIATION: VIP's official weights (ResNet-50 on Ego4D) cannot be downloaded here."""
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    enc = FrameEncoder(cfg.vip_dim).to(device)
+    opt = torch.optim.Adam(enc.parameters(), lr=cfg.vip_lr)
+    names = list(frames_)
+    batch = cfg.vip_batch
+    for _ in tqdm(range(cfg.vip_steps), desc="VIP embedder", unit="step"):
+        picks = []
+        for _ in range(batch):
+            f = frames_[names[rng.integers(len(names))]]
+            s, e = sorted(rng.choice(len(f), 2, replace=False))
+            t = rng.integers(s, e)
+            picks.append((f, s, t, t + 1, e))
+        ims = [torch.as_tensor(np.stack([p[0][p[k]] for p in picks])).to(device) for k in (1, 2, 3, 4)]
+        phi = enc(torch.cat(ims))                                            # (4B, dim)
+        loss = vip_loss(*phi.split(batch), cfg.vip_gamma)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return enc.eval()
+
+
+def weights_path(dataset):
+    return os.path.splitext(dataset)[0] + ".vip.pt"
+
+
+def vip_fingerprint(dataset, cfg):
+    """What a trained encoder depends on: the dataset's content and the VIP settings."""
+    return {"dataset": artifacts.fingerprint(dataset), "dim": cfg.vip_dim, "steps": cfg.vip_steps,
+            "batch": cfg.vip_batch, "lr": cfg.vip_lr, "gamma": cfg.vip_gamma, "seed": cfg.seed}
+
+
+def load_weights(path):
+    """A FrameEncoder state_dict from `path`: ours ({"encoder", "fingerprint"}) or a bare state_dict."""
+    got = artifacts.read(path, lambda p: torch.load(p, map_location="cpu", weights_only=True), "FrameEncoder weights file")
+    if got is None:
+        raise data.UserError(f"no embedder weights at {path}; pass vip, state, auto or a FrameEncoder state_dict file.")
+    return got.get("encoder", got), got.get("fingerprint")
+
+
+def encoder(dataset, frames_, cfg, device="cpu"):
+    """The dataset's VIP encoder: loaded from `<stem>.vip.pt` if it was trained on this
+    dataset with these settings, else trained on `frames_` and saved there."""
+    path, fp = weights_path(dataset), vip_fingerprint(dataset, cfg)
+    enc = FrameEncoder(cfg.vip_dim)
+    with artifacts.locked(path):
+        if os.path.exists(path) and load_weights(path)[1] == fp:
+            enc.load_state_dict(load_weights(path)[0])
+            return enc.to(device).eval()
+        enc = train_vip(frames_, cfg, device)
+        tmp = path + ".partial"
+        torch.save({"encoder": enc.state_dict(), "fingerprint": fp}, tmp)
+        os.replace(tmp, path)
+    return enc
+
+
+@torch.no_grad()
+def embed_frames(enc, frames_, device="cpu", chunk=256):
+    return np.concatenate([enc(torch.as_tensor(frames_[i:i + chunk]).to(device)).cpu().numpy()
+                           for i in range(0, len(frames_), chunk)])
