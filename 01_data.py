@@ -242,7 +242,8 @@ def load_demos(path, keys=None, split="train"):
 
 # ============================================================================ 3. Collection
 def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
-    """Run the task's scripted expert once from the initial state that `seed` draws.
+    """Run the task's scripted expert once from the initial state that `seed` (an int or a
+    list of ints, as numpy's SeedSequence takes) draws. 06_eval.py makes its goals with it too.
 
     Returns the episode as arrays: obs_t, states_t and the subtask signals (the plan's
     predicates) are all recorded *before* action a_t, as robomimic and MimicGen record them.
@@ -250,9 +251,10 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
     Env, Expert = tasks.get(task)
     if env is None:
         env = Env(use_camera_obs=images, camera_size=camera_size)
-    env.rng = np.random.default_rng([seed, 0])      # the env's reset draws (objects, joints)
+    seed = [int(x) for x in np.atleast_1d(seed)]
+    env.rng = np.random.default_rng([*seed, 0])     # the env's reset draws (objects, joints)
     obs = env.reset()
-    expert = Expert(env, np.random.default_rng([seed, 1]), noise=noise)
+    expert = Expert(env, np.random.default_rng([*seed, 1]), noise=noise)
     keep = [k for k in obs if k.startswith("robot0_") and not k.endswith(("proprio-state", "joint_acc"))
             and not k.endswith("_image")] + ["object"] + (IMAGE_KEYS if images else [])
     rec = {k: [] for k in keep}
@@ -284,7 +286,7 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
         "model_file": env.sim.model.get_xml(),
         "success": success,
         "plan": [[s.name, s.text] for s in env.plan()],
-        "seed": [seed, 0],
+        "seed": [*seed, 0],
     }, env
 
 

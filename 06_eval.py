@@ -186,51 +186,40 @@ class ProgressMap:
 MAX_DRAWS = 20        # a trial whose expert fails this often in a row stops the evaluation (a broken expert)
 
 
+def trial_seed(seed, i, draw=0):
+    """The seed of trial (seed, i)'s draw `draw`: its initial state and its expert run depend on nothing else."""
+    return [seed, i, draw, SEED_TAG]
+
+
 def initial_state(env, seed, i, draw=0):
-    """Reset the env to trial (seed, i)'s initial state, draw `draw`: the draw depends on nothing else."""
-    env.rng = np.random.default_rng([seed, i, draw, SEED_TAG])
+    """Reset the env to trial (seed, i)'s initial state, draw `draw` (01's run_episode draws the same)."""
+    env.rng = np.random.default_rng([*trial_seed(seed, i, draw), 0])
     return env.reset()
 
 
-def expert_run(env, expert_cls, seed, i, draw=0, keep=False):
-    """The scripted expert from trial (seed, i)'s initial state: (observations, success).
-    Observations are recorded before each action, as a demo stores them, so the last one
-    is the trial's goal in the training goal's convention (docs/evaluation.md: the state
-    before the final action). keep=False keeps only that one."""
-    obs = initial_state(env, seed, i, draw)
-    expert = expert_cls(env, np.random.default_rng([seed, i, draw, SEED_TAG, 1]))
-    run, ok = [], False
-    for _ in range(env.horizon):
-        a = expert.act()
-        if a is None:
-            break
-        if keep or not run:
-            run.append(obs)
-        else:
-            run[-1] = obs
-        obs, _, done, info = env.step(a)
-        ok = bool(info["success"])
-        if done:
-            break
-    return run or [obs], ok
-
-
-def trial_goal(env, expert_cls, seed, i):
-    """Trial (seed, i)'s goal: the expert's run from draw 0 of its initial state; a draw whose
-    expert fails is replaced by the next draw (1, 2, ...), so no failed end state is ever a
-    goal. Deterministic in (seed, i) alone. Returns (goal observation, draw)."""
-    for draw in range(MAX_DRAWS):
-        run, ok = expert_run(env, expert_cls, seed, i, draw)
-        if ok:
-            return run[-1], draw
+def trial_goal(env, task, seed, i):
+    """Trial (seed, i)'s goal and draw. The scripted expert runs from the trial's initial state
+    exactly as a demonstration is collected (01's run_episode), and the goal is that episode's
+    last stored observation, the frame a training demo's goal is (docs/evaluation.md: the
+    state before the final, succeeding action). A draw whose expert fails is replaced by the
+    next draw (1, 2, ...), so no failed end state is ever a goal; deterministic in (seed, i)."""
+    horizon, env.horizon = env.horizon, type(env).horizon_default   # the expert has the task's horizon
+    try:
+        for draw in range(MAX_DRAWS):
+            ep, _ = data.run_episode(task, trial_seed(seed, i, draw), images=env.use_camera_obs,
+                                     camera_size=env.camera_heights[0], env=env)
+            if ep["success"]:
+                return {k: v[-1] for k, v in ep["obs"].items()}, draw
+    finally:
+        env.horizon = horizon
     raise RuntimeError(f"the scripted expert failed {MAX_DRAWS} draws in a row for trial ({seed}, {i}); "
                        f"check the task's expert with bench/expert_success.py.")
 
 
-def rollout(env, expert_cls, agent, seed, i, progress_map=None, frames=None):
+def rollout(env, task, agent, seed, i, progress_map=None, frames=None):
     """One evaluation rollout. Returns its record; `frames` (a list) collects video frames."""
-    # the goal: the scripted expert's final observation from this initial state (a failed expert: the next draw)
-    goal_obs, draw = trial_goal(env, expert_cls, seed, i)
+    # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
+    goal_obs, draw = trial_goal(env, task, seed, i)
     # restart from the same state and let the agent act
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
@@ -265,16 +254,16 @@ def _init_worker(ckpt, task, eta, horizon, sample):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     import tasks
-    Env, Expert = tasks.get(task)
+    Env, _ = tasks.get(task)
     agent = training.Agent(ckpt, sample=sample)
     image = agent.image
-    _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), expert=Expert, agent=agent, eta=eta,
+    _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
               pm=ProgressMap(agent.args.dataset, agent.stats, image) if agent.models["planner"] else None)
 
 
 def _run(job):
     seed, i = job
-    r = rollout(_W["env"], _W["expert"], _W["agent"], seed, i, _W["pm"])
+    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"])
     r["fluctuations"] = fluctuations(r["progress"], _W["eta"]) if r["progress"] else 0
     return r
 
@@ -492,7 +481,7 @@ class SubgoalRenderer:
 def write_videos(args, ckpt):
     import imageio
     import tasks
-    Env, Expert = tasks.get(args.task)
+    Env, _ = tasks.get(args.task)
     agent = training.Agent(ckpt, sample=args.act_latent == "sample")
     env = Env(use_camera_obs=True, horizon=args.horizon or None)
     if not agent.image and agent.models["planner"] is not None:
@@ -501,7 +490,7 @@ def write_videos(args, ckpt):
     os.makedirs(out_dir, exist_ok=True)
     for i in range(args.video):
         frames = []
-        r = rollout(env, Expert, agent, 0, i, frames=frames)
+        r = rollout(env, args.task, agent, 0, i, frames=frames)
         path = os.path.join(out_dir, f"{args.task}_{args.obs}_{args.policy}_seed0_{i}_{'success' if r['success'] else 'fail'}.mp4")
         imageio.mimwrite(path, frames, fps=20, macro_block_size=1)
         print(f"wrote {path}")

@@ -256,9 +256,9 @@ def figure(args, columns=4):
     if not subgoals.parts(policy):
         raise UserError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")
     ckpt = train_one(args, task, "image", policy)
-    Env, Expert = tasks.get(task)
-    env = Env(use_camera_obs=True)
-    run, _ = evaluation.expert_run(env, Expert, args.seed, 0, keep=True)
+    env = tasks.make(task, use_camera_obs=True)
+    ep, _ = data.run_episode(task, evaluation.trial_seed(args.seed, 0), images=True, env=env)   # trial 0's expert run
+    run = [{k: v[t] for k, v in ep["obs"].items()} for t in range(len(ep["actions"]))]
     agent = training.Agent(ckpt)
     agent.reset(run[-1])
     real = np.stack([o["agentview_image"] for o in run]).astype(np.float32) / 255   # (N, 84, 84, 3)

@@ -139,6 +139,29 @@ def test_replay_reproduces_stored_observations(data, coffee_file):
 
 
 @pytest.mark.slow
+def test_signals_describe_the_stored_state(data, coffee_file):
+    """MimicGen records datagen_info before env.step: subtask_term_signals[t] is the plan's
+    predicates on s_t, the state stored at t. Checked by replay: reset to states[t], evaluate."""
+    path, eps = coffee_file
+    import tasks
+    env = tasks.make("coffee")
+    env.reset()
+    fired = 0
+    for ep in eps:
+        data.reset_to(env, ep["states"][0], ep["model_file"])
+        for t in list(range(0, len(ep["actions"]), 5)) + [len(ep["actions"]) - 1]:
+            data.reset_to(env, ep["states"][t])
+            got = env.plan_signals()
+            assert got == {k: int(v[t]) for k, v in ep["signals"].items()}, t
+            fired += sum(got.values())
+        first = {k: int(np.argmax(v)) for k, v in ep["signals"].items() if v.any()}
+        for k, t in first.items():     # the frame before a step's first firing does not satisfy it
+            data.reset_to(env, ep["states"][t - 1])
+            assert env.plan_signals()[k] == 0
+    assert fired > 0
+
+
+@pytest.mark.slow
 def test_coffee_object_vector_layout(data, coffee_file):
     """57 values as MimicGen's Coffee; the relative position is the eef-frame position."""
     from robosuite.utils.transform_utils import quat2mat

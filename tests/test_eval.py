@@ -122,15 +122,34 @@ def test_fluctuation_summary_by_hand():
 
 
 @pytest.mark.slow
-def test_expert_run_keeps_the_run_or_only_its_goal():
-    """The goal a rollout gets is the last frame of the run the figure draws: same seed, same
-    states; the kept run is one observation per expert step plus the initial one."""
+def test_trial_goal_is_a_demo_goal_and_failed_draws_are_redrawn(data, monkeypatch):
+    """The goal of trial (seed, i) is the last stored frame of the episode that 01's collection
+    records from the same draw: the state before the final, succeeding action, as a training
+    demo's goal, whatever the rollout horizon. A failed expert run is replaced by the next draw,
+    the same whatever order the trials run in and whichever env runs them."""
     import tasks
-    Env, Expert = tasks.get("push1")
-    env = Env(horizon=60)
-    run, ok = evaluation.expert_run(env, Expert, 0, 3, keep=True)
-    last, ok2 = evaluation.expert_run(env, Expert, 0, 3)
-    assert len(run) == 61 and len(last) == 1 and not ok and not ok2     # 60 steps: the push is not done
-    for k in run[-1]:
-        np.testing.assert_array_equal(run[-1][k], last[0][k])
-    assert not np.allclose(run[0]["robot0_eef_pos"], run[-1]["robot0_eef_pos"])
+    Env, _ = tasks.get("push1")
+    env = Env(horizon=30)                                         # rollouts shorter than the expert needs
+    goal, draw = evaluation.trial_goal(env, "push1", 0, 3)
+    assert env.horizon == 30                                      # given back after the expert's run
+    ep, _ = data.run_episode("push1", evaluation.trial_seed(0, 3, draw))     # a fresh env, collection's code
+    assert ep["success"] and ep["rewards"][-1] == 1 and not ep["rewards"][:-1].any()   # one action short of success
+    for k in data.LOW_DIM_KEYS:
+        np.testing.assert_array_equal(goal[k], ep["obs"][k][-1])
+    real = data.run_episode
+
+    def flaky(task, seed, **kw):                                  # draw 0 of every odd trial fails
+        ep, e = real(task, seed, **kw)
+        return ({**ep, "success": False} if seed[2] == 0 and seed[1] % 2 else ep), e
+    monkeypatch.setattr(evaluation.data, "run_episode", flaky)
+    forward = [evaluation.trial_goal(env, "push1", 0, i) for i in range(4)]
+    backward = [evaluation.trial_goal(Env(), "push1", 0, i) for i in reversed(range(4))][::-1]
+    assert [d for _, d in forward] == [0, 1, 0, 1] == [d for _, d in backward]
+    for (g1, _), (g2, _) in zip(forward, backward):
+        np.testing.assert_array_equal(g1["object"], g2["object"])
+    redrawn, _ = real("push1", evaluation.trial_seed(0, 1, 1))    # trial 1's goal is draw 1's demo goal
+    np.testing.assert_array_equal(forward[1][0]["object"], redrawn["obs"]["object"][-1])
+    monkeypatch.setattr(evaluation, "MAX_DRAWS", 2)
+    monkeypatch.setattr(evaluation.data, "run_episode", lambda task, seed, **kw: ({"success": False}, None))
+    with pytest.raises(RuntimeError, match="failed 2 draws in a row for trial"):
+        evaluation.trial_goal(env, "push1", 0, 0)

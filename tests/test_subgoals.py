@@ -40,6 +40,32 @@ def test_language_1_by_hand():
     np.testing.assert_array_equal(subgoals.language_1(6, unordered, ordered=False), [1, 4, 4, 4, 5, 5])
 
 
+def test_language_1_on_a_mimicgen_layout_file(tmp_path):
+    """A file in MimicGen's own layout (no plan order, no masks, no rewards): language-I's
+    boundaries are where MimicGen's segmentation ends each subtask, the first index at
+    which its signal turns on (diff of the signal, + 1), computed here independently."""
+    path = str(tmp_path / "mg.hdf5")
+    T, on = 40, {"grasp_mug": 12, "place_mug": 30}               # alphabetical order = HDF5's order
+    rng = np.random.default_rng(0)
+    with h5py.File(path, "w") as f:
+        g0 = f.create_group("data")
+        g0.attrs["env_args"] = '{"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}}'
+        g = g0.create_group("demo_0")
+        g["actions"], g["states"] = rng.uniform(-1, 1, (T, 7)), rng.normal(size=(T, 5))
+        for k, dim in (("object", 4), ("robot0_eef_pos", 3)):
+            g[f"obs/{k}"] = rng.normal(size=(T, dim))
+        for k, t in on.items():
+            g[f"datagen_info/subtask_term_signals/{k}"] = (np.arange(T) >= t).astype(np.int64)
+    subgoals.label(path, subgoals.Args(), defs=["language-1"])   # no frame embedder needed
+    idx = subgoals.load_labels(path, ["language-1"])["demo_0"][:, 0]
+    with h5py.File(path, "r") as f:
+        sig = {k: v[()] for k, v in f["data/demo_0/datagen_info/subtask_term_signals"].items()}
+    ends = sorted(int(np.flatnonzero(np.diff(v))[0]) + 1 for v in sig.values())   # MimicGen's subtask ends
+    assert ends == [12, 30]
+    want = np.array([next((e for e in ends + [T - 1] if e > t), T - 1) for t in range(T)])
+    np.testing.assert_array_equal(idx, want)
+
+
 def test_rbf_smoothing_is_kernel_regression():
     y = np.array([0.0, 1.0, 4.0, 2.0])
     w = lambda i, j: np.exp(-0.08 * (i - j) ** 2)
