@@ -392,13 +392,16 @@ PAPER_VARIANCE = {"time-1": 1540, "time-2": 447, "visual-1": 413, "visual-2": 36
 def variance_values(demos, dataset):
     """The subgoal as Eq. 3 measures it, one column per view: each camera's frames, and
     "both" (the two frames side by side), which is the paper's image observation (Sec. III:
-    agent-view and robot-hand-view images). A file without frames gets normalised state and
-    its agentview frames rendered from the stored states (vip.py)."""
+    agent-view and robot-hand-view images). A file without frames gets normalised state and,
+    where labelling rendered them (vip.py), its agentview frames rendered from the stored states."""
     cols = {c: {n: d["obs"][k] for n, d in demos.items()} for c, k in CAMERAS.items()
             if k in next(iter(demos.values()))["obs"]}
     if len(cols) == 2:
         cols["both"] = {n: np.concatenate([cols["agentview"][n], cols["eye-in-hand"][n]], axis=2) for n in demos}
-    return cols or {"state": data.state_features(demos), "agentview": vip.frames(dataset, list(demos))}
+    if cols:
+        return cols
+    rendered = os.path.exists(vip.frames_path(dataset))
+    return {"state": data.state_features(demos), **({"agentview": vip.frames(dataset, list(demos))} if rendered else {})}
 
 
 def variance(dataset, eps=0.0):
@@ -410,7 +413,8 @@ def variance(dataset, eps=0.0):
     with h5py.File(sidecar_path(dataset), "r") as f:   # the embedding `label` used
         emb, kind = {n: f[f"embedding/{n}"][()] for n in demos}, f.attrs["embedder"]
     cols = variance_values(demos, dataset)
-    unit = "pixels (0-255)" + ("; agentview rendered from the states, state column in normalised state" if "state" in cols else "")
+    unit = ("pixels (0-255)" + ("; agentview rendered from the states" if "agentview" in cols else "")
+            if list(cols) != ["state"] else "normalised state") + ("; state column in normalised state" if len(cols) > 1 and "state" in cols else "")
     groups, eps = similar_state_groups(emb, eps)
     if not groups:
         raise data.UserError(f"no group of similar states within eps={eps:.3g}; raise --eps.")
@@ -426,8 +430,9 @@ def variance(dataset, eps=0.0):
     width = 0.8 / len(table)
     for j, (col, row) in enumerate(table.items()):
         ax.bar(np.arange(len(SINGLE)) + (j - (len(table) - 1) / 2) * width, [row[c] for c in SINGLE], width, label=col)
-    ax.plot([SINGLE.index(c) for c in PAPER_VARIANCE], list(PAPER_VARIANCE.values()), "kx", label="paper (MimicGen)")
-    ax.set(xticks=np.arange(len(SINGLE)), xticklabels=SINGLE, ylabel="subgoal variance [pixels (0-255)]",
+    if list(cols) != ["state"]:       # the paper's numbers are in pixels
+        ax.plot([SINGLE.index(c) for c in PAPER_VARIANCE], list(PAPER_VARIANCE.values()), "kx", label="paper (MimicGen)")
+    ax.set(xticks=np.arange(len(SINGLE)), xticklabels=SINGLE, ylabel="subgoal variance [" + ("normalised state" if list(cols) == ["state"] else "pixels (0-255)") + "]",
            title=os.path.basename(dataset))
     ax.legend(fontsize=8)
     fig.tight_layout()

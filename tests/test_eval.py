@@ -50,6 +50,34 @@ def test_table_marking_rule():
     assert evaluation.mark_extremes([0.5], [0.1]) == (None, None)
 
 
+def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
+    """Table I's average rows: one per modality and scale, mean ± std over per-task means
+    (population std, as over seeds), only over the tasks every column has; n/a when no task
+    has them all. The expert column is each row's expert success over all its draws."""
+    results = str(tmp_path)
+    cells = {("coffee", "state", "course", "goal"): [0.5, 0.7], ("coffee", "state", "course", "pds-l1"): [0.9, 0.9],
+             ("threading", "state", "course", "goal"): [0.2, 0.2], ("threading", "state", "course", "pds-l1"): [0.6, 0.4],
+             ("kitchen", "state", "course", "goal"): [0.0, 0.1],                       # no pds-l1: left out
+             ("coffee", "image", "course", "goal"): [0.3, 0.3],
+             ("coffee", "state", "paper", "goal"): [0.5, 0.5], ("threading", "state", "paper", "pds-l1"): [0.5, 0.5]}
+    for (task, obs, scale, policy), rates in cells.items():
+        for seed, rate in enumerate(rates):
+            rolls = [{"i": i, "success": int(i < 10 * rate), "steps": 5, "draw": int(i == 0), "fluctuations": 0}
+                     for i in range(10)]
+            outcome = {"task": task, "obs": obs, "policy": policy, "scale": scale, "dataset_fingerprint": task + obs}
+            evaluation.write_json(evaluation.cell_path(results, task, obs, policy, scale, "k", seed),
+                                  {"task": task, "obs": obs, "policy": policy, "scale": scale, "seed": seed,
+                                   "outcome": outcome, "rollouts": rolls})
+    text = evaluation.table(evaluation.Table(results=results))
+    lines = text.splitlines()
+    # per task: mean ± std over seeds; the expert succeeded in 10 of its 11 runs per record
+    assert "| coffee | state | 0.60 ± 0.10 (worst) | **0.90 ± 0.00** | 0.91 |" in lines
+    # goal: coffee 0.6, threading 0.2 -> 0.40 ± 0.20; pds-l1: 0.9, 0.5 -> 0.70 ± 0.20; each beyond the other's std
+    assert "| average (course, 2 of 3 tasks) | state | 0.40 ± 0.20 (worst) | **0.70 ± 0.20** | |" in lines
+    assert "| average (course, 1 of 1 tasks) | image | 0.30 ± 0.00 | - | |" in lines
+    assert "| average (paper, 0 of 2 tasks) | state | n/a | n/a | |" in lines
+
+
 def test_fluctuation_count_by_hand():
     # progress 0.1 0.3 0.15 0.2 0.05: drops of 0.15 (t=2) and 0.15 (t=4) exceed eta = 0.1
     assert evaluation.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.1) == 2

@@ -78,6 +78,46 @@ def test_planner_dual_latent_and_prior_mode():
     assert l_s.shape == l_plan.shape and not torch.allclose(l_s, l_plan)
 
 
+def test_the_latent_the_policy_trains_on():
+    """--train-latent: posterior (the policy's gradient reaches q), detached (it does not), prior
+    (a sample of p(l | s_t, g): it does not depend on the subgoal, and its gradient reaches the
+    prior); mode is the prior's top-mode mean, what a rollout acts on by default."""
+    torch.manual_seed(0)
+    net = cvae.Planner(obs_dim=6, n_sub=1, cfg=cvae.Args(latent=4, modes=3, hidden=(16,)))
+    s, g, sub = torch.randn(64, 6), torch.randn(64, 6), torch.randn(64, 1, 6)
+    grads = {}
+    for latent in ("posterior", "detached", "prior", "mode"):
+        net.zero_grad()
+        torch.manual_seed(1)
+        l, _, _, _ = net(s, g, sub, 1.0, latent)
+        if l.requires_grad:
+            l.pow(2).sum().backward()                           # a stand-in for the policy's loss
+        grads[latent] = {k: sum(p.grad.abs().sum().item() for p in getattr(net, k).parameters() if p.grad is not None)
+                         for k in ("posterior", "prior")}
+        if latent in ("prior", "mode"):                         # the subgoal does not enter
+            other = torch.randn(64, 1, 6)
+            torch.manual_seed(1)
+            l2, _, _, _ = net(s, g, other, 1.0, latent)
+            torch.testing.assert_close(l, l2)
+    assert grads["posterior"]["posterior"] > 0 and grads["posterior"]["prior"] == 0
+    assert grads["detached"] == {"posterior": 0, "prior": 0}
+    assert grads["prior"]["posterior"] == 0 and grads["prior"]["prior"] > 0
+    logits, mu, _ = net.prior(net.condition(s, g))
+    torch.testing.assert_close(net(s, g, sub, 1.0, "mode")[0], mu[torch.arange(64), logits.argmax(-1)])
+    # a prior sample is a draw of the mixture: its mean and variance match torch.distributions'
+    one = lambda x, n=20000: x[:1].expand(n, *x.shape[1:])
+    torch.manual_seed(2)
+    l = net(one(s), one(g), one(sub), 1.0, "prior")[0].detach()
+    lg, mu1, lv = [x[0].detach() for x in net.prior(net.condition(s[:1], g[:1]))]
+    mix = torch.distributions.MixtureSameFamily(torch.distributions.Categorical(logits=lg),
+                                                torch.distributions.Independent(torch.distributions.Normal(mu1, torch.exp(0.5 * lv)), 1))
+    se = (mix.variance / len(l)).sqrt()
+    assert ((l.mean(0) - mix.mean).abs() < 5 * se).all()
+    torch.testing.assert_close(l.var(0), mix.variance, rtol=0.1, atol=0)
+    with pytest.raises(ValueError, match="policy_latent"):
+        net(s, g, sub, 1.0, "postrior")
+
+
 def test_image_modality_joint_loss_has_every_term():
     """Both cameras reach the planner (s_t, g, subgoals: (B, T, [n_sub,] C, 84, 84, 3)); the GAN
     term is on, and the VIP term applies to the time-I policy only (Sec. IV-B)."""
@@ -132,6 +172,10 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     assert float(rows[-1]["policy_nll"]) < float(rows[0]["policy_nll"]) - 1.0
     assert float(rows[-1]["recon"]) < float(rows[0]["recon"])
     assert (tmp_path / "a" / "losses.png").exists()
+    # the validation NLL with the posterior's latent and with the two a rollout can act on
+    valid = ("valid_nll_posterior", "valid_nll_mode", "valid_nll_sample")
+    assert all(float(rows[-1][c]) < float(rows[0][c]) for c in valid)
+    assert len({rows[-1][c] for c in valid}) == 3
     # a crash at step 25 (the last checkpoint is step 20), then --resume
     b = run_train(*common, "--run", str(tmp_path / "b"), "--kill-at", "25")
     assert b.returncode != 0

@@ -182,6 +182,27 @@ def test_sidecar_round_trip_and_rerun_is_a_no_op(data, tmp_path, capsys):
         assert "subgoals" not in f["data/demo_0"]
 
 
+def test_our_rules_for_time_2_K_and_visual_2_delta(data, tmp_path):
+    """K = 1 + the larger mean subgoal count per demo of visual-I and language-I; delta = half
+    the median gap between consecutive visual-I subgoals (docs/subgoals.md: our choices)."""
+    v1 = {"a": np.array([3, 3, 3, 7, 7, 9, 9, 9, 9, 9]), "b": np.array([2, 2, 5, 5, 5, 6, 9, 9, 9, 9])}   # 3 and 4 subgoals
+    l1 = {"a": np.array([1, 2, 3, 4, 9, 9, 9, 9, 9, 9]), "b": np.array([4, 4, 4, 4, 5, 9, 9, 9, 9, 9])}   # 5 and 3
+    assert subgoals.segments_rule(v1, l1) == 1 + 4                          # ceil(max(3.5, 4.0)) + 1
+    assert subgoals.delta_rule({"a": [20, 45, 80], "b": [30, 60]}, 18) == 15   # gaps 25, 35, 30 -> median 30
+    assert subgoals.delta_rule({"a": [59]}, 18) == 18                       # no gap: UVD's own minimum
+    path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
+    subgoals.label(path, subgoals.Args(embedder="state"))
+    with h5py.File(subgoals.sidecar_path(path), "r") as f:
+        K, delta = int(f.attrs["segments"]), int(f.attrs["delta"])
+        uvd_points = {n: f[f"uvd_subgoals/{n}"][()] for n in f["uvd_subgoals"]}
+    labels = {c: {n: idx[:, 0] for n, idx in subgoals.load_labels(path, [c]).items()} for c in subgoals.SINGLE}
+    assert K == subgoals.segments_rule(labels["visual-1"], labels["language-1"])
+    assert delta == subgoals.delta_rule(uvd_points, 18)
+    count = lambda c: np.mean([len(np.unique(v)) for v in labels[c].values()])
+    assert count("time-2") > max(count(c) for c in ("visual-1", "visual-2", "language-1"))   # Sec. V-D: the most
+    np.testing.assert_array_equal(labels["time-2"]["demo_0"], subgoals.time_2(60, K))
+
+
 def test_subgoal_variance_matches_a_direct_computation():
     feats = {n: np.zeros((5, 2)) for n in "abc"}           # all states alike: one group per anchor
     groups, _ = subgoals.similar_state_groups(feats, eps=0.1, stride=5)
@@ -191,6 +212,33 @@ def test_subgoal_variance_matches_a_direct_computation():
     idx = {"a": np.array([3] * 5), "b": np.array([3] * 5), "c": np.array([4] * 5)}
     # each group's subgoals: a -> 3.0, b -> 6.0, c -> 9.0: variance 6.0
     assert subgoals.subgoal_variance(groups, values, idx) == pytest.approx(np.var([3.0, 6.0, 9.0]))
+
+
+@pytest.mark.slow
+def test_a_state_only_file_gets_its_visual_subgoals_from_rendered_frames(data, tmp_path, monkeypatch):
+    """`label` on a state-only file renders agentview frames by replaying the stored states
+    (they match the frames an image collection stored for those states to within a few
+    pixels), caches them, and runs VIP + UVD on them; `--embedder state` only when asked."""
+    import tasks
+    vip = subgoals.vip
+    ep, _ = data.run_episode("coffee", 0, images=True)
+    stored = ep["obs"].pop("agentview_image")
+    ep["obs"].pop("robot0_eye_in_hand_image")
+    path = str(tmp_path / "coffee.hdf5")
+    data.write_dataset(path, [ep], tasks.get("coffee")[0].env_args_static(), valid_frac=0)
+    got = vip.frames(path, ["demo_0"], workers=1)["demo_0"]
+    assert got.shape == stored.shape and got.dtype == np.uint8
+    differ = (got != stored).any(-1).mean((1, 2))                       # fraction of pixels per frame
+    assert differ.max() < 0.01 and np.abs(got.astype(int) - stored).mean() < 0.5, differ.max()
+    monkeypatch.setattr(vip, "render_frames", lambda *a, **k: pytest.fail("rendered again"))
+    np.testing.assert_array_equal(vip.frames(path, ["demo_0"])["demo_0"], got)   # from the cache
+    subgoals.label(path, subgoals.Args(vip_steps=3))
+    with h5py.File(subgoals.sidecar_path(path), "r") as f:
+        assert f.attrs["embedder"] == "vip" and f["embedding/demo_0"].shape == (len(got), 32)
+    assert os.path.exists(vip.weights_path(path))
+    subgoals.label(path, subgoals.Args(embedder="state"))
+    with h5py.File(subgoals.sidecar_path(path), "r") as f:
+        assert f.attrs["embedder"] == "state"
 
 
 @pytest.mark.slow
