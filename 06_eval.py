@@ -31,6 +31,7 @@ Run
 
 Imports 01_data.py, 02_subgoals.py, 05_train.py; imported by 07_pushing_sim.py.
 """
+import contextlib
 import dataclasses
 import glob
 import importlib
@@ -270,10 +271,10 @@ def _run(job):
 
 def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode"):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
-    are the same single-thread ones whatever the count); results in job order."""
+    are the same single-thread ones whatever the count); results in job order, as they come."""
     ctx = mp.get_context("spawn")
     with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon, act_latent == "sample")) as pool:
-        return list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout"))
+        yield from tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout")
 
 
 # ============================================================================ 4. Evaluate a cell
@@ -293,24 +294,30 @@ def evaluate(args):
     training.train(targs)                  # a no-op when the checkpoint is complete
     outcome, key = record_key(args, targs.dataset)
     scale = args.scale + ("-sample" if args.act_latent == "sample" else "")   # sampled latents: a row of their own
-    records = []
-    for seed in range(args.seeds):
-        path = cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed)
-        with artifacts.locked(path):       # a second evaluator of this record waits, then reuses it
-            rec = artifacts.read(path, read_json, "result record")
-            if rec is not None and rec.get("outcome") != outcome:
-                raise UserError(f"{path} holds other settings than asked (a key collision); move it away and rerun.")
-            if rec is None:
-                t0 = time.time()
-                outs = run_rollouts(ckpt, args.task, [(seed, i) for i in range(args.rollouts)], args.workers,
-                                    args.eta, f"{args.policy} {args.task} seed {seed}", args.horizon, args.act_latent)
-                rec = write_json(path, {
-                    "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
-                    "key": key, "outcome": outcome, "commit": commit(), "args": dataclasses.asdict(args),
-                    "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
-                    "expert_success": expert_success(outs), "eta": args.eta,
-                    "wall_s": round(time.time() - t0, 1), "rollouts": outs})
-        records.append(rec)
+    paths = [cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed) for seed in range(args.seeds)]
+    with contextlib.ExitStack() as held:
+        for path in paths:                 # a second evaluator of these records waits, then reuses them
+            held.enter_context(artifacts.locked(path))
+        records = [artifacts.read(path, read_json, "result record") for path in paths]
+        if any(rec is not None and rec.get("outcome") != outcome for rec in records):
+            raise UserError(f"{args.results}/cells holds a record of other settings under key {key} (a collision); "
+                            f"move it away and rerun.")
+        todo = [seed for seed, rec in enumerate(records) if rec is None]
+        if todo:                           # every missing seed's rollouts in one pool; a seed is written when done
+            outs, t0 = [], time.time()
+            for o in run_rollouts(ckpt, args.task, [(seed, i) for seed in todo for i in range(args.rollouts)],
+                                  args.workers, args.eta, f"{args.policy} {args.task} seeds {todo}", args.horizon,
+                                  args.act_latent):
+                outs.append(o)
+                if len(outs) % args.rollouts == 0:
+                    seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
+                    records[seed] = write_json(paths[seed], {
+                        "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
+                        "key": key, "outcome": outcome, "commit": commit(), "args": dataclasses.asdict(args),
+                        "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
+                        "expert_success": expert_success(mine), "eta": args.eta,
+                        "wall_s": round(time.time() - t0, 1), "rollouts": mine})
+                    t0 = time.time()
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
           f"({args.seeds} seeds x {args.rollouts} rollouts; the expert that gives the goals succeeded in "

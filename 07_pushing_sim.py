@@ -169,8 +169,8 @@ def trials(args, task, obs, policy):
             raise training.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
                                          f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
         t0 = time.time()
-        outs = evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
-                                       f"trials {policy} {task}")
+        outs = list(evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
+                                            f"trials {policy} {task}"))
         rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing", "key": key,
                "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": evaluation.commit(),
                "args": dataclasses.asdict(args), "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),

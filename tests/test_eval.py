@@ -27,8 +27,8 @@ def tiny_run(coffee_file, tmp_path_factory):
 @pytest.mark.slow
 def test_rollouts_do_not_depend_on_worker_count(tiny_run):
     jobs = [(0, 0), (0, 1), (1, 0)]
-    one = evaluation.run_rollouts(tiny_run, "coffee", jobs, 1, 0.1, "1 worker", horizon=40)
-    two = evaluation.run_rollouts(tiny_run, "coffee", jobs, 2, 0.1, "2 workers", horizon=40)
+    one = list(evaluation.run_rollouts(tiny_run, "coffee", jobs, 1, 0.1, "1 worker", horizon=40))
+    two = list(evaluation.run_rollouts(tiny_run, "coffee", jobs, 2, 0.1, "2 workers", horizon=40))
     assert one == two
     assert all(len(r["progress"]) == r["steps"] == 40 for r in one)       # a planner subgoal every step
     assert one[0]["progress"] != one[1]["progress"]                      # different initial states
@@ -98,7 +98,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     os.symlink(tiny_run, os.path.join(run, "checkpoint.pt"))
     outcome, key = evaluation.record_key(args, coffee_file[0])
     done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course", "outcome": outcome,
-            "rollouts": [{"i": 0, "success": 1, "steps": 5, "fluctuations": 0, "progress": []}]}
+            "rollouts": [{"i": 0, "success": 1, "steps": 5, "draw": 0, "fluctuations": 0, "progress": []}]}
     evaluation.write_json(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", "course", key, 0), done)
     calls = []
     real = evaluation.run_rollouts
