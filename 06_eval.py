@@ -360,15 +360,16 @@ def table(args):
     cells = load_cells(args.results)
     if not cells:
         raise UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
-    groups, protocol = {}, {}
+    groups, protocol, settings = {}, {}, {}
     for c in cells:   # a row per task, obs, scale and settings: records of other settings never mix
         outcome = {k: v for k, v in c.get("outcome", {}).items() if k != "policy"}
         row = (c["task"], c["obs"], c["scale"], cli.digest(outcome, 6))
         groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
+        settings[row] = outcome
         # the settings but the task's own (its name, its dataset): rows that average together
         protocol[row] = cli.digest({k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")}, 6)
-    several = {row[:3] for row in groups if sum(r[:3] == row[:3] for r in groups) > 1}
-    name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{f' [{v}]' if (t, o, sc) in several else ''}"
+    tags = variant_tags(settings)
+    name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
     cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
     rows = sorted(groups)
@@ -397,6 +398,23 @@ def table(args):
     heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], os.path.join(args.results, "table.png"))
     print(text)
     return text
+
+
+def variant_tags(settings, most=3):
+    """For rows of one task, obs and scale with different settings: ' [k=v, ...]' naming the
+    settings that differ between them (their hash where more than `most` differ)."""
+    tags = {}
+    for row in settings:
+        peers = [r for r in settings if r[:3] == row[:3]]
+        if len(peers) < 2:
+            continue
+        keys = sorted({k for r in peers for k in settings[r]} - {"dataset_fingerprint"})
+        differ = [k for k in keys if len({json.dumps(settings[r].get(k)) for r in peers}) > 1]
+        if 0 < len(differ) <= most:
+            tags[row] = " [" + ", ".join(f"{k}={settings[row].get(k)}" for k in differ) + "]"
+        else:
+            tags[row] = f" [{row[3]}]"
+    return tags
 
 
 def marked(stats):

@@ -78,6 +78,16 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
     assert "| average (paper, 0 of 2 tasks) | state | n/a | n/a | |" in lines
 
 
+def test_rows_of_other_settings_are_named_by_what_differs():
+    base = {"task": "coffee", "steps": 5000, "train_latent": "posterior", "dataset_fingerprint": "a"}
+    settings = {("coffee", "state", "course", "h1"): base,
+                ("coffee", "state", "course", "h2"): {**base, "train_latent": "prior"},
+                ("threading", "state", "course", "h3"): {**base, "task": "threading"}}
+    tags = evaluation.variant_tags(settings)
+    assert tags == {("coffee", "state", "course", "h1"): " [train_latent=posterior]",
+                    ("coffee", "state", "course", "h2"): " [train_latent=prior]"}          # threading has one row
+
+
 def test_fluctuation_count_by_hand():
     # progress 0.1 0.3 0.15 0.2 0.05: drops of 0.15 (t=2) and 0.15 (t=4) exceed eta = 0.1
     assert evaluation.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.1) == 2
