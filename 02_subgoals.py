@@ -424,7 +424,7 @@ def variance(dataset, eps=0.0):
           f"{eps:.3g} in {kind} embedding space; rows by the {head} column")
     print(f"  {'definition':12s}" + "".join(f"{col:>13s}" for col in table) + "  paper (MimicGen)")
     for c in sorted(SINGLE, key=table[head].get, reverse=True):
-        print(f"  {c:12s}" + "".join(f"{table[col][c]:13.1f}" for col in table) + f"{PAPER_VARIANCE.get(c, '-'):>18}")
+        print(f"  {c:12s}" + "".join(f"{table[col][c]:13.4g}" for col in table) + f"{PAPER_VARIANCE.get(c, '-'):>18}")
     plt = data.pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.4))
     width = 0.8 / len(table)
