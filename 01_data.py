@@ -11,16 +11,14 @@ Sections
   2. Reading     demos into memory; what a real MimicGen core file lacks is derived
   3. Collection  expert episodes in worker processes -> one file (`collect`)
   4. Training    normalisation statistics; length-10 sequence batches (robomimic padding)
-  5. Replay      reset an env to a stored state and get back the stored observation
-  6. Summary     `info`;  7. figures, and every chapter's command line (tyro; UserError: exit 2)
+  5. Replay      reset an env to a stored state and get back the stored observation;  6. `info`;  7. figures
 
 Run
   python 01_data.py collect --task coffee --n 20 --workers 2   # ~25 s on 2 cores -> data/coffee.hdf5
   python 01_data.py collect --task coffee --n 20 --images      # + 84x84 agentview / wrist frames, ~4 min
-  python 01_data.py info data/coffee.hdf5                 # demos, lengths, keys, masks, checks
+  python 01_data.py info data/coffee.hdf5                     # demos, lengths, keys, masks, checks
 
-Imports tasks/ (its UserError, re-exported here); imported by 02_subgoals.py and later
-chapters (`data = importlib.import_module("01_data")`).
+Imports tasks/ (its UserError, re-exported); imported by every later chapter as `data`.
 """
 import glob
 import json
@@ -267,8 +265,8 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
         for k in keep:
             rec[k].append(np.array(obs[k]))
         states.append(env.sim.get_state().flatten())
-        for k, v in env.plan_signals().items():    # MimicGen records datagen_info before env.step:
-            signals[k].append(v)                   # signals[t] describes s_t, the state stored at t
+        for k, v in env.plan_signals().items():    # before env.step, as MimicGen: signals[t] is about s_t
+            signals[k].append(v)
         obs, r, done, info = env.step(a)
         actions.append(a)
         rewards.append(r)

@@ -9,7 +9,7 @@ reads [observation, l_t] and scores the demonstrated action, and one optimiser f
         [+ lambda_GAN L_GAN + lambda_VIP L_VIP, image modality]
 
 with the policy's gradient flowing into the posterior (docs/models.md). The goal baseline has
-no planner; at rollout (`Agent`) the latent comes from the prior, re-planned every step.
+no planner; at rollout (06's `Agent`) the latent comes from the prior, re-planned every step.
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
 `planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
@@ -22,7 +22,6 @@ Sections
   4. Models and the joint loss
   5. Checkpoints (state_dicts + plain dicts, atomic, matched to the request), loss guard, plot
   6. The training loop (one trainer per run folder; `--resume` continues bit for bit)
-  7. Agent: a checkpoint as a policy for rollouts (used by 06_eval.py)
 
 Run
   python 05_train.py --policy pds-l1   # course, ~7.5 min on 2 cores -> runs/coffee/state/course/pds-l1/
@@ -281,7 +280,7 @@ def trainable(models):
 
 def save_checkpoint(path, models, opts, args, dims, stats, env_args, step, rng):
     """State_dicts and plain dicts only (loads with weights_only=True); written atomically.
-    `args` is the whole nested configuration: `Agent` rebuilds the networks from it."""
+    `args` is the whole nested configuration: 06's `Agent` rebuilds the networks from it."""
     ckpt = {"step": step, "args": dataclasses.asdict(args), "dims": dims, "env_args": env_args,
             "dataset_fingerprint": artifacts.fingerprint(args.dataset),
             "stats": {k: {"mean": v["mean"].tolist(), "std": v["std"].tolist()} for k, v in stats.items()},
@@ -470,49 +469,6 @@ def valid_nll(models, valid, starts, args):
     for m in built(models):
         m.train()
     return out
-
-
-# ============================================================================ 7. Agent
-class Agent:
-    """A trained checkpoint as a policy: `reset(goal_obs)`, then `act(obs)` per step. The
-    planner re-plans l_t from the prior at every step; `subgoal` holds its decoded subgoal(s).
-    The networks are rebuilt from the configuration the checkpoint stores."""
-
-    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True):
-        torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
-        ck = load_checkpoint(ckpt_path, device)
-        self.args, self.stats, self.env_args = cli.from_dict(Args, ck["args"]), ck["stats"], ck["env_args"]
-        self.parts, self.image = subgoals.parts(self.args.policy), self.args.obs == "image"
-        self.device, self.sample, self.decode = device, sample, decode
-        self.models = build_models(self.args, ck["dims"])
-        for k, sd in ck["models"].items():
-            self.models[k].load_state_dict(sd)
-        for m in built(self.models):
-            m.to(device).eval()
-        self.subgoal = None
-
-    def _inputs(self, obs):
-        x = torch.as_tensor(data.obs_vector(obs, self.stats, data.LOW_DIM_KEYS), device=self.device)
-        if not self.image:
-            return x, x
-        prop = torch.as_tensor(data.obs_vector(obs, self.stats, gmm_rnn.PROPRIO_KEYS), device=self.device)
-        frames = {k: torch.as_tensor(np.ascontiguousarray(obs[k]), device=self.device) for k in data.IMAGE_KEYS}
-        return torch.stack([frames[k] for k in data.IMAGE_KEYS]), {"proprio": prop, **frames}   # (C, 84, 84, 3)
-
-    def reset(self, goal_obs):
-        self.g, _ = self._inputs(goal_obs)
-        self.models["policy"].reset()
-        self.subgoal = None
-
-    @torch.inference_mode()
-    def act(self, obs):
-        s, pol_obs = self._inputs(obs)
-        if self.models["planner"] is not None:
-            l, self.subgoal = self.models["planner"].plan(s[None], self.g[None], self.sample, self.decode)
-            cond = l[0]                                                      # l_t from the prior
-        else:
-            cond = self.models["goal_encoder"](self.g[None])[0]
-        return self.models["policy"].act(pol_obs, cond)
 
 
 def scaled(cls, argv):

@@ -15,11 +15,11 @@ either subgoal fluctuates.
 
 Sections
   1. Names, seeds and the results store (one JSON record per task x obs x policy x seed x scale)
-  2. One rollout: expert goal, restart, agent; fluctuation
-  3. Worker processes
-  4. Evaluate a cell; the main command (trains what is missing first)
-  5. Sweep, Table I (Markdown + heat-map PNG), fluctuation summary
-  6. Videos: the agentview frame, the predicted subgoal beside it, the plan's progress
+  2. The agent: a trained checkpoint as a policy (the prior's latent, re-planned every step)
+  3. One rollout: the expert's goal (a failed expert run is redrawn), restart, agent; fluctuation
+  4. Worker processes
+  5. Evaluate a cell; the main command (trains what is missing first)
+  6. Sweep, Table I (Markdown + heat-map PNG, average rows), fluctuation summary; videos (videos.py)
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: collect, label, train, evaluate
@@ -29,7 +29,8 @@ Run
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 05_train.py; imported by 07_pushing_sim.py.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py (and videos.py for --video); imported by
+07_pushing_sim.py.
 """
 import contextlib
 import dataclasses
@@ -38,7 +39,7 @@ import importlib
 import json
 import multiprocessing as mp
 import os
-import subprocess
+import sys
 import time
 from dataclasses import dataclass
 
@@ -51,6 +52,7 @@ import cli
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
+gmm_rnn = importlib.import_module("04_policy")
 training = importlib.import_module("05_train")
 UserError = data.UserError
 
@@ -103,14 +105,6 @@ def at_scale(scale, cls=Args, **changes):
 
 
 # ============================================================================ 1. Results store
-def commit():
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip() or "unknown"
-    except OSError:
-        return "unknown"
-
-
 def record_key(args, dataset, **extra):
     """A cell's outcome-changing settings (all but its seed) and their short hash: 05's nested
     configuration, the rollouts per seed, horizon, eta, the latent choice, the dataset's content."""
@@ -123,25 +117,9 @@ def cell_path(results, task, obs, policy, scale, key, seed):
     return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__{key}__seed{seed}.json")
 
 
-def write_json(path, obj):
-    """Write atomically; returns the record as a reader will load it (tuples become lists)."""
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    text = json.dumps(obj)
-    tmp = path + ".partial"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-    return json.loads(text)
-
-
-def read_json(path):
-    with open(path) as f:
-        return json.load(f)
-
-
 def load_cells(results):
     """Every record; a corrupted one is named and moved aside (a rerun of its cell redoes it)."""
-    return [artifacts.read(p, read_json, "result record") for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
+    return [artifacts.read(p, artifacts.read_json, "result record") for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
 
 
 def summarise(records):
@@ -150,7 +128,50 @@ def summarise(records):
     return float(rates.mean()), float(rates.std()), rates
 
 
-# ============================================================================ 2. One rollout
+# ============================================================================ 2. The agent
+class Agent:
+    """A trained checkpoint (05_train.py) as a policy: `reset(goal_obs)`, then `act(obs)` per step. The
+    planner re-plans l_t from the prior at every step; `subgoal` holds its decoded subgoal(s).
+    The networks are rebuilt from the configuration the checkpoint stores."""
+
+    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True):
+        torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
+        ck = training.load_checkpoint(ckpt_path, device)
+        self.args, self.stats, self.env_args = cli.from_dict(training.Args, ck["args"]), ck["stats"], ck["env_args"]
+        self.parts, self.image = subgoals.parts(self.args.policy), self.args.obs == "image"
+        self.device, self.sample, self.decode = device, sample, decode
+        self.models = training.build_models(self.args, ck["dims"])
+        for k, sd in ck["models"].items():
+            self.models[k].load_state_dict(sd)
+        for m in training.built(self.models):
+            m.to(device).eval()
+        self.subgoal = None
+
+    def _inputs(self, obs):
+        x = torch.as_tensor(data.obs_vector(obs, self.stats, data.LOW_DIM_KEYS), device=self.device)
+        if not self.image:
+            return x, x
+        prop = torch.as_tensor(data.obs_vector(obs, self.stats, gmm_rnn.PROPRIO_KEYS), device=self.device)
+        frames = {k: torch.as_tensor(np.ascontiguousarray(obs[k]), device=self.device) for k in data.IMAGE_KEYS}
+        return torch.stack([frames[k] for k in data.IMAGE_KEYS]), {"proprio": prop, **frames}   # (C, 84, 84, 3)
+
+    def reset(self, goal_obs):
+        self.g, _ = self._inputs(goal_obs)
+        self.models["policy"].reset()
+        self.subgoal = None
+
+    @torch.inference_mode()
+    def act(self, obs):
+        s, pol_obs = self._inputs(obs)
+        if self.models["planner"] is not None:
+            l, self.subgoal = self.models["planner"].plan(s[None], self.g[None], self.sample, self.decode)
+            cond = l[0]                                                      # l_t from the prior
+        else:
+            cond = self.models["goal_encoder"](self.g[None])[0]
+        return self.models["policy"].act(pol_obs, cond)
+
+
+# ============================================================================ 3. One rollout
 def fluctuations(progress, eta=0.1):
     """Steps t >= 1 at which any subgoal's progress drops by more than eta: progress (T, n_sub)."""
     p = np.asarray(progress, float).reshape(len(progress), -1)
@@ -217,22 +238,21 @@ def trial_goal(env, task, seed, i):
                        f"check the task's expert with bench/expert_success.py.")
 
 
-def rollout(env, task, agent, seed, i, progress_map=None, frames=None):
-    """One evaluation rollout. Returns its record; `frames` (a list) collects video frames."""
+def rollout(env, task, agent, seed, i, progress_map=None, on_step=None):
+    """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (videos.py)."""
     # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
     goal_obs, draw = trial_goal(env, task, seed, i)
     # restart from the same state and let the agent act
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
     agent.reset(goal_obs)
-    success, progress, steps, n_done = False, [], 0, 0
+    success, progress, steps = False, [], 0
     for steps in range(1, env.horizon + 1):
         a = agent.act(obs)
         if progress_map is not None and agent.subgoal is not None:
             progress.append(np.round(progress_map(agent.subgoal[0]), 3).tolist())
-        if frames is not None:
-            n_done = plan_progress(env, n_done)
-            frames.append(video_frame(env, obs, agent, steps, n_done))
+        if on_step is not None:
+            on_step(env, obs, agent, steps)
         obs, _, done, info = env.step(a)
         success = bool(info["success"])
         if done:
@@ -247,7 +267,7 @@ def expert_success(rollouts):
     return len(rollouts) / (len(rollouts) + sum(r["draw"] for r in rollouts)) if rollouts else float("nan")
 
 
-# ============================================================================ 3. Workers
+# ============================================================================ 4. Workers
 _W = {}
 
 
@@ -256,7 +276,7 @@ def _init_worker(ckpt, task, eta, horizon, sample):
     torch.set_flush_denormal(True)
     import tasks
     Env, _ = tasks.get(task)
-    agent = training.Agent(ckpt, sample=sample)
+    agent = Agent(ckpt, sample=sample)
     image = agent.image
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
               pm=ProgressMap(agent.args.dataset, agent.stats, image) if agent.models["planner"] else None)
@@ -277,7 +297,7 @@ def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mo
         yield from tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout")
 
 
-# ============================================================================ 4. Evaluate a cell
+# ============================================================================ 5. Evaluate a cell
 def train_args(args):
     """05's configuration inside an evaluation's: the cell trains (or resumes) with it."""
     return training.with_paths(cli.narrow(training.Args, args, resume=True))
@@ -298,7 +318,7 @@ def evaluate(args):
     with contextlib.ExitStack() as held:
         for path in paths:                 # a second evaluator of these records waits, then reuses them
             held.enter_context(artifacts.locked(path))
-        records = [artifacts.read(path, read_json, "result record") for path in paths]
+        records = [artifacts.read(path, artifacts.read_json, "result record") for path in paths]
         if any(rec is not None and rec.get("outcome") != outcome for rec in records):
             raise UserError(f"{args.results}/cells holds a record of other settings under key {key} (a collision); "
                             f"move it away and rerun.")
@@ -311,9 +331,9 @@ def evaluate(args):
                 outs.append(o)
                 if len(outs) % args.rollouts == 0:
                     seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
-                    records[seed] = write_json(paths[seed], {
+                    records[seed] = artifacts.write_json(paths[seed], {
                         "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
-                        "key": key, "outcome": outcome, "commit": commit(), "args": dataclasses.asdict(args),
+                        "key": key, "outcome": outcome, "commit": artifacts.commit(), "args": dataclasses.asdict(args),
                         "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
                         "expert_success": expert_success(mine), "eta": args.eta,
                         "wall_s": round(time.time() - t0, 1), "rollouts": mine})
@@ -327,7 +347,7 @@ def evaluate(args):
     return records
 
 
-# ============================================================================ 5. Sweep and Table I
+# ============================================================================ 6. Sweep and Table I
 def sweep(args):
     import tasks
     policies = subgoals.POLICIES if args.policies == "all" else [subgoals.canonical(p) for p in args.policies.split(",")]
@@ -453,72 +473,10 @@ def heatmap(grid, cols, rows, path):
     data.save_figure(fig, path, 120, say=False)
 
 
-# ============================================================================ 6. Videos
-def plan_progress(env, n):
-    """Language-plan steps done so far, latched in plan order (as subtask_term_signals'
-    first firings): step n counts once its predicate has held, even if it later stops."""
-    steps = env.plan()
-    while n < len(steps) and steps[n].done(env):
-        n += 1
-    return n
-
-
-def video_frame(env, obs, agent, t, n_done, size=168):
-    """[agentview | predicted subgoal(s)], each panel labelled, and the plan's progress."""
-    from PIL import Image, ImageDraw
-    up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
-    panels, names = [up(np.ascontiguousarray(obs["agentview_image"][::-1]))], ["observation"]
-    if agent.subgoal is not None and agent.image:
-        panels += [up((sg[0][::-1] * 255).clip(0, 255).astype(np.uint8)) for sg in agent.subgoal[0].cpu().numpy()]
-        names += [f"{p} subgoal (decoded)" for p in agent.parts]
-    elif agent.subgoal is not None and getattr(agent, "render_subgoal", None):
-        panels += [up(agent.render_subgoal(sg)) for sg in agent.subgoal[0]]
-        names += [f"{p} subgoal (nearest demo)" for p in agent.parts]
-    steps = env.plan()
-    todo = steps[n_done].text if n_done < len(steps) else "all steps done"
-    canvas = Image.new("RGB", (size * len(panels), size + 34), "white")
-    canvas.paste(Image.fromarray(np.concatenate(panels, 1)), (0, 0))
-    draw = ImageDraw.Draw(canvas)
-    for k, name in enumerate(names):
-        draw.text((4 + k * size, size + 18), name[:30], fill="gray")
-    draw.text((4, size + 2), f"t={t}  plan {n_done}/{len(steps)} done; now: {todo}", fill="black")
-    return np.asarray(canvas)
-
-
-class SubgoalRenderer:
-    """For state policies: show a predicted state subgoal as its nearest demo frame, rendered."""
-
-    def __init__(self, agent, env_cls):
-        demos = data.load_demos(agent.args.dataset, data.LOW_DIM_KEYS, "train")
-        self.x = torch.as_tensor(np.concatenate([data.obs_vector(d["obs"], agent.stats, data.LOW_DIM_KEYS)
-                                                 for d in demos.values()]))
-        self.states = np.concatenate([d["states"] for d in demos.values()])
-        self.models = sum([[d["model_file"]] * len(d["actions"]) for d in demos.values()], [])
-        self.env, self.model = env_cls(use_camera_obs=True), None
-
-    def __call__(self, sg):
-        k = int(torch.cdist(sg[None].cpu(), self.x).argmin())
-        model = self.models[k] if self.models[k] != self.model else None
-        self.model = self.models[k]
-        return np.ascontiguousarray(data.reset_to(self.env, self.states[k], model)["agentview_image"][::-1])
-
-
 def write_videos(args, ckpt):
-    import imageio
-    import tasks
-    Env, _ = tasks.get(args.task)
-    agent = training.Agent(ckpt, sample=args.act_latent == "sample")
-    env = Env(use_camera_obs=True, horizon=args.horizon or None)
-    if not agent.image and agent.models["planner"] is not None:
-        agent.render_subgoal = SubgoalRenderer(agent, Env)
-    out_dir = os.path.join(args.results, "videos")
-    os.makedirs(out_dir, exist_ok=True)
-    for i in range(args.video):
-        frames = []
-        r = rollout(env, args.task, agent, 0, i, frames=frames)
-        path = os.path.join(out_dir, f"{args.task}_{args.obs}_{args.policy}_seed0_{i}_{'success' if r['success'] else 'fail'}.mp4")
-        imageio.mimwrite(path, frames, fps=20, macro_block_size=1)
-        print(f"wrote {path}")
+    """--video N: N rollout videos (videos.py draws them)."""
+    import videos
+    return videos.write(args, ckpt, sys.modules[__name__])
 
 
 def scaled(cls, argv):

@@ -160,7 +160,7 @@ def trials(args, task, obs, policy):
     outcome, key = evaluation.record_key(targs, targs.dataset, trials=args.trials)
     path = evaluation.cell_path(args.results, task, obs, policy, "pushing", key, args.seed)
     with artifacts.locked(path):       # one writer per record; a second waits, then reuses it
-        rec = artifacts.read(path, evaluation.read_json, "result record")
+        rec = artifacts.read(path, artifacts.read_json, "result record")
         if rec is not None and rec.get("outcome") == outcome:
             return rec
         ckpt = train_one(args, task, obs, policy)
@@ -172,11 +172,11 @@ def trials(args, task, obs, policy):
         outs = list(evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
                                             f"trials {policy} {task}"))
         rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing", "key": key,
-               "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": evaluation.commit(),
+               "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": artifacts.commit(),
                "args": dataclasses.asdict(args), "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
                "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
                "rollouts": outs}
-        rec = evaluation.write_json(path, rec)
+        rec = artifacts.write_json(path, rec)
         print(f"{policy:>10}  {task}  {obs}  {rec['successes']}/{args.trials}")
         return rec
 
@@ -259,7 +259,7 @@ def figure(args, columns=4):
     env = tasks.make(task, use_camera_obs=True)
     ep, _ = data.run_episode(task, evaluation.trial_seed(args.seed, 0), images=True, env=env)   # trial 0's expert run
     run = [{k: v[t] for k, v in ep["obs"].items()} for t in range(len(ep["actions"]))]
-    agent = training.Agent(ckpt)
+    agent = evaluation.Agent(ckpt)
     agent.reset(run[-1])
     real = np.stack([o["agentview_image"] for o in run]).astype(np.float32) / 255   # (N, 84, 84, 3)
     at = np.linspace(0, len(run) - 1, columns + 1)[:-1].astype(int)

@@ -12,6 +12,8 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
   it for a file its reader cannot read, and names the file in a one-line error.
 - `append_log` / `rewind_log`: a CSV log of a run, one row per logged step; a resumed run
   rewinds it to its checkpoint's step, so no row appears twice.
+- `write_json` / `read_json` / `commit`: a result record, written atomically, and the
+  commit of the code that made it.
 
 Imported by 01_data.py and later chapters; imports the standard library and tasks' UserError.
 """
@@ -19,7 +21,9 @@ import contextlib
 import csv
 import fcntl
 import hashlib
+import json
 import os
+import subprocess
 import sys
 import time
 
@@ -102,3 +106,28 @@ def rewind_log(csv_path, start):
         os.remove(csv_path)
         for r in rows:
             append_log(csv_path, r)
+
+
+def write_json(path, obj):
+    """Write atomically; returns the record as a reader will load it (tuples become lists)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    text = json.dumps(obj)
+    tmp = path + ".partial"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+    return json.loads(text)
+
+
+def read_json(path):
+    with open(path) as f:
+        return json.load(f)
+
+
+def commit():
+    """The short hash of the repository's HEAD ("unknown" outside a git checkout)."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"

@@ -30,9 +30,8 @@ def worker(job):
     torch.set_num_threads(1)
     import tasks
     E = importlib.import_module("06_eval")
-    T = importlib.import_module("05_train")
     env = tasks.make(task)
-    agent = T.Agent(ckpt) if use_agent else None
+    agent = E.Agent(ckpt) if use_agent else None
     rng = np.random.default_rng(0)
     obs = E.initial_state(env, 0, 0)
     goal = obs
@@ -62,7 +61,7 @@ def rate(pool, ckpt, task, steps, workers, use_agent):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", default="runs/coffee/state/pds-l1/checkpoint.pt")
+    p.add_argument("--checkpoint", default="runs/coffee/state/course/pds-l1/checkpoint.pt")
     p.add_argument("--task", default="coffee")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--steps", type=int, default=300)

@@ -18,6 +18,7 @@ subgoals = importlib.import_module("02_subgoals")
 cvae = importlib.import_module("03_cvae")
 gmm_rnn = importlib.import_module("04_policy")
 training = importlib.import_module("05_train")
+evaluation = importlib.import_module("06_eval")
 
 # The paper's (or its sources') defaults, by the chapter whose Args owns them. The names
 # in ALIASES are what the same number was called elsewhere before it had one home.
@@ -167,7 +168,7 @@ def test_a_chapter_flag_on_the_command_line_reaches_the_built_model(coffee_file,
     prior_out = [v for k, v in ck["models"]["planner"].items() if k.startswith("prior.net") and k.endswith("weight")][-1]
     assert prior_out.shape[0] == 5 * (1 + 2 * 16)
     assert ck["models"]["policy"]["head.out.weight"].shape[0] == 3 * (1 + 2 * 7)
-    agent = training.Agent(str(tmp_path / "a" / "checkpoint.pt"))                      # rebuilt from the stored config
+    agent = evaluation.Agent(str(tmp_path / "a" / "checkpoint.pt"))                      # rebuilt from the stored config
     assert agent.models["planner"].prior.K == 5 and agent.models["policy"].head.K == 3
     assert agent.args.subgoals.n == 4
     # the labels the run trained on are time-I with n = 4 (Eq. 8): the sidecar was relabelled
@@ -178,7 +179,7 @@ def test_a_chapter_flag_on_the_command_line_reaches_the_built_model(coffee_file,
             "--rollouts", "1", "--horizon", "3", "--workers", "1", "--results", str(tmp_path / "res"))
     assert r.returncode == 0, r.stderr[-2000:]
     assert "success" in r.stdout
-    assert training.Agent(str(tmp_path / "b" / "checkpoint.pt")).models["planner"].prior.K == 5
+    assert evaluation.Agent(str(tmp_path / "b" / "checkpoint.pt")).models["planner"].prior.K == 5
     subgoals.label(path, subgoals.Args())                                                    # leave the shared file as it was
 
 

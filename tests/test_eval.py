@@ -9,6 +9,8 @@ import sys
 import numpy as np
 import pytest
 
+import artifacts
+
 from conftest import ROOT
 
 evaluation = importlib.import_module("06_eval")
@@ -65,7 +67,7 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
             rolls = [{"i": i, "success": int(i < 10 * rate), "steps": 5, "draw": int(i == 0), "fluctuations": 0}
                      for i in range(10)]
             outcome = {"task": task, "obs": obs, "policy": policy, "scale": scale, "dataset_fingerprint": task + obs}
-            evaluation.write_json(evaluation.cell_path(results, task, obs, policy, scale, "k", seed),
+            artifacts.write_json(evaluation.cell_path(results, task, obs, policy, scale, "k", seed),
                                   {"task": task, "obs": obs, "policy": policy, "scale": scale, "seed": seed,
                                    "outcome": outcome, "rollouts": rolls})
     text = evaluation.table(evaluation.Table(results=results))
@@ -109,7 +111,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     outcome, key = evaluation.record_key(args, coffee_file[0])
     done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course", "outcome": outcome,
             "rollouts": [{"i": 0, "success": 1, "steps": 5, "draw": 0, "fluctuations": 0, "progress": []}]}
-    evaluation.write_json(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", "course", key, 0), done)
+    artifacts.write_json(evaluation.cell_path(args.results, "coffee", "state", "pds-l1", "course", key, 0), done)
     calls = []
     real = evaluation.run_rollouts
     monkeypatch.setattr(evaluation, "run_rollouts", lambda ckpt, task, jobs, *a, **k: calls.append(jobs) or real(ckpt, task, jobs, *a, **k))
@@ -136,7 +138,7 @@ def test_clear_errors(tmp_path):
     r = subprocess.run([sys.executable, "06_eval.py", "--policy", "visual-3"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "unknown subgoal definition 'visual-3'" in r.stderr
     with pytest.raises(Exception, match="no checkpoint at"):
-        training.Agent(str(tmp_path / "missing.pt"))
+        evaluation.Agent(str(tmp_path / "missing.pt"))
     with pytest.raises(Exception, match="no results"):
         evaluation.table(evaluation.Table(results=str(tmp_path / "empty")))
 

@@ -18,6 +18,7 @@ from conftest import ROOT
 cvae = importlib.import_module("03_cvae")
 gmm_rnn = importlib.import_module("04_policy")
 training = importlib.import_module("05_train")
+evaluation = importlib.import_module("06_eval")
 
 
 def mixture(logits, mu, scale):
@@ -193,7 +194,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     assert "complete" in run_train(*common, "--run", str(tmp_path / "a")).stdout
     # a fresh process loads the checkpoint and acts exactly as this one does
     code = ("import importlib, torch, numpy as np, sys; training = importlib.import_module('05_train');"
-            "ag = training.Agent(sys.argv[1]); import h5py;"
+            "ag = importlib.import_module('06_eval').Agent(sys.argv[1]); import h5py;"
             "f = h5py.File(sys.argv[2]); o = {k: f['data/demo_0/obs'][k][5] for k in f['data/demo_0/obs']};"
             "g = {k: f['data/demo_0/obs'][k][-1] for k in f['data/demo_0/obs']};"
             "ag.reset(g); torch.manual_seed(0); print(repr(ag.act(o).tolist()))")
@@ -204,7 +205,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     with h5py.File(path) as f:
         o = {k: f["data/demo_0/obs"][k][5] for k in f["data/demo_0/obs"]}
         g = {k: f["data/demo_0/obs"][k][-1] for k in f["data/demo_0/obs"]}
-    ag = training.Agent(str(tmp_path / "a" / "checkpoint.pt"))
+    ag = evaluation.Agent(str(tmp_path / "a" / "checkpoint.pt"))
     ag.reset(g)
     torch.manual_seed(0)
     act = ag.act(o)
@@ -217,7 +218,7 @@ def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     r = run_train("--policy", "time-3", "--run", str(tmp_path / "x"))
     assert r.returncode == 2 and "unknown subgoal definition 'time-3'" in r.stderr
     with pytest.raises(Exception, match="no checkpoint at"):
-        training.Agent(str(tmp_path / "nothing.pt"))
+        evaluation.Agent(str(tmp_path / "nothing.pt"))
     assert training.resolve(training.Args(policy="PDS-l1", task="Coffee_D0")) == training.Args(policy="pds-l1", task="coffee")
 
 
@@ -254,7 +255,7 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
     training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2,
                        log_every=1, resume=True, subgoals={"vip_steps": 3}))
     torch.testing.assert_close(first(run_r), first(run))
-    ag = training.Agent(os.path.join(run, "checkpoint.pt"))
+    ag = evaluation.Agent(os.path.join(run, "checkpoint.pt"))
     o = {k: v[3] for k, v in eps[0]["obs"].items()}
     ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
     a = ag.act(o)

@@ -5,6 +5,8 @@ import importlib
 import os
 import pytest
 
+import artifacts
+
 pushing = importlib.import_module("07_pushing_sim")
 evaluation = importlib.import_module("06_eval")
 training = importlib.import_module("05_train")
@@ -113,7 +115,7 @@ def test_table_columns_from_hand_written_records(tmp_path):
     outcomes = {("push1", "goal"): [1, 0, 1], ("push2", "goal"): [0, 0, 1], ("push2", "pds-l1"): [1, 1, 0]}
     for (task, policy), succ in outcomes.items():
         rolls = [{"i": i, "success": s, "draw": int(task == "push2" and i == 0)} for i, s in enumerate(succ)]
-        evaluation.write_json(evaluation.cell_path(args.results, task, "state", policy, "pushing", "hand", 0),
+        artifacts.write_json(evaluation.cell_path(args.results, task, "state", policy, "pushing", "hand", 0),
                      {"task": task, "obs": "state", "policy": policy, "scale": "pushing", "demos": 20,
                       "train_steps": pushing.STEPS["state"], "success_rate": sum(succ) / 3, "successes": sum(succ),
                       "rollouts": rolls})

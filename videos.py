@@ -1,0 +1,89 @@
+"""Rollout videos (`06_eval.py --video N`): the agentview frame, the predicted subgoal(s)
+beside it, and how far the task's language plan has got.
+
+A state policy's predicted subgoal is a state vector; it is shown as the nearest training
+demo frame, rendered by replaying that frame's stored state. An image policy's decoded
+subgoal frames are shown as they come out of the planner's decoder.
+
+Imports 01_data.py; called by 06_eval.py, which hands itself in (its `Agent` and `rollout`).
+"""
+import importlib
+import os
+
+import numpy as np
+import torch
+
+data = importlib.import_module("01_data")
+
+
+def plan_progress(env, n):
+    """Language-plan steps done so far, latched in plan order (as subtask_term_signals'
+    first firings): step n counts once its predicate has held, even if it later stops."""
+    steps = env.plan()
+    while n < len(steps) and steps[n].done(env):
+        n += 1
+    return n
+
+
+def video_frame(env, obs, agent, t, n_done, size=168):
+    """[agentview | predicted subgoal(s)], each panel labelled, and the plan's progress."""
+    from PIL import Image, ImageDraw
+    up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
+    panels, names = [up(np.ascontiguousarray(obs["agentview_image"][::-1]))], ["observation"]
+    if agent.subgoal is not None and agent.image:
+        panels += [up((sg[0][::-1] * 255).clip(0, 255).astype(np.uint8)) for sg in agent.subgoal[0].cpu().numpy()]
+        names += [f"{p} subgoal (decoded)" for p in agent.parts]
+    elif agent.subgoal is not None and getattr(agent, "render_subgoal", None):
+        panels += [up(agent.render_subgoal(sg)) for sg in agent.subgoal[0]]
+        names += [f"{p} subgoal (nearest demo)" for p in agent.parts]
+    steps = env.plan()
+    todo = steps[n_done].text if n_done < len(steps) else "all steps done"
+    canvas = Image.new("RGB", (size * len(panels), size + 34), "white")
+    canvas.paste(Image.fromarray(np.concatenate(panels, 1)), (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    for k, name in enumerate(names):
+        draw.text((4 + k * size, size + 18), name[:30], fill="gray")
+    draw.text((4, size + 2), f"t={t}  plan {n_done}/{len(steps)} done; now: {todo}", fill="black")
+    return np.asarray(canvas)
+
+
+class SubgoalRenderer:
+    """For state policies: show a predicted state subgoal as its nearest demo frame, rendered."""
+
+    def __init__(self, agent, env_cls):
+        demos = data.load_demos(agent.args.dataset, data.LOW_DIM_KEYS, "train")
+        self.x = torch.as_tensor(np.concatenate([data.obs_vector(d["obs"], agent.stats, data.LOW_DIM_KEYS)
+                                                 for d in demos.values()]))
+        self.states = np.concatenate([d["states"] for d in demos.values()])
+        self.models = sum([[d["model_file"]] * len(d["actions"]) for d in demos.values()], [])
+        self.env, self.model = env_cls(use_camera_obs=True), None
+
+    def __call__(self, sg):
+        k = int(torch.cdist(sg[None].cpu(), self.x).argmin())
+        model = self.models[k] if self.models[k] != self.model else None
+        self.model = self.models[k]
+        return np.ascontiguousarray(data.reset_to(self.env, self.states[k], model)["agentview_image"][::-1])
+
+
+def write(args, ckpt, evaluation):
+    """args.video rollouts of a cell's checkpoint (trials (0, 0), (0, 1), ...) as MP4 files in
+    results/videos; `evaluation` is the 06_eval module (its Agent and rollout)."""
+    import imageio
+    import tasks
+    Env, _ = tasks.get(args.task)
+    agent = evaluation.Agent(ckpt, sample=args.act_latent == "sample")
+    env = Env(use_camera_obs=True, horizon=args.horizon or None)
+    if not agent.image and agent.models["planner"] is not None:
+        agent.render_subgoal = SubgoalRenderer(agent, Env)
+    out_dir = os.path.join(args.results, "videos")
+    os.makedirs(out_dir, exist_ok=True)
+    for i in range(args.video):
+        frames, done = [], [0]
+
+        def on_step(env, obs, agent, t):
+            done[0] = plan_progress(env, done[0])
+            frames.append(video_frame(env, obs, agent, t, done[0]))
+        r = evaluation.rollout(env, args.task, agent, 0, i, on_step=on_step)
+        path = os.path.join(out_dir, f"{args.task}_{args.obs}_{args.policy}_seed0_{i}_{'success' if r['success'] else 'fail'}.mp4")
+        imageio.mimwrite(path, frames, fps=20, macro_block_size=1)
+        print(f"wrote {path}")
