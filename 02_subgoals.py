@@ -143,13 +143,17 @@ def goal(T):
 
 def time_1(T, n):
     # Eq. (8): g(s_t) = s_{t+n}, clipped at the final state
+    # BEGIN SOLUTION (assignment 1)
     return np.minimum(np.arange(T) + n, T - 1)
+    # END SOLUTION
 
 
 def time_2(T, K):
     # Eq. (9): g(s_t) = s_m, m = min{m in M | m > t}, M = K equal-interval time points
+    # BEGIN SOLUTION (assignment 1)
     M = np.ceil(np.arange(1, K + 1) * T / K).astype(int) - 1
     return from_boundaries(T, M)
+    # END SOLUTION
 
 
 def language_1(T, signals, ordered=True):
@@ -157,6 +161,7 @@ def language_1(T, signals, ordered=True):
     boundary) at which its predicate holds (MimicGen's subtask_term_signals). A file that
     did not record the plan order (HDF5 lists keys alphabetically; real MimicGen files)
     is ordered by each signal's first firing (`ordered=False`)."""
+    # BEGIN SOLUTION (assignment 1)
     firsts = {k: np.flatnonzero(np.asarray(v)) for k, v in signals.items()}
     order = list(signals) if ordered else sorted(firsts, key=lambda k: firsts[k][0] if len(firsts[k]) else T)
     boundaries, last = [], -1
@@ -166,6 +171,7 @@ def language_1(T, signals, ordered=True):
             last = int(after[0])
             boundaries.append(last)
     return from_boundaries(T, boundaries)
+    # END SOLUTION
 
 
 def visual_1(embeddings, gamma, min_interval):
@@ -197,9 +203,11 @@ def visual_2(per_demo_emb, per_demo_subgoals, delta, seed=0):
 # ============================================================================ 2. UVD
 def rbf_smooth(y, gamma):
     """Nadaraya-Watson kernel regression over the frame index, K(i, j) = exp(-gamma (i-j)^2)."""
+    # BEGIN SOLUTION (assignment 2)
     i = np.arange(len(y), dtype=float)
     W = np.exp(-gamma * (i[:, None] - i[None, :]) ** 2)
     return W @ y / W.sum(1)
+    # END SOLUTION
 
 
 def uvd(embeddings, gamma, min_interval):
@@ -207,6 +215,7 @@ def uvd(embeddings, gamma, min_interval):
     the final frame; on the prefix up to the current goal, smooth the distance to the goal
     embedding; the latest strict local maximum with more than min_interval frames on both
     sides is the previous subgoal. Returns sorted frame indices, ending with the last frame."""
+    # BEGIN SOLUTION (assignment 2)
     e = np.asarray(embeddings, dtype=float)
     g = len(e) - 1
     subgoals = [g]
@@ -219,6 +228,7 @@ def uvd(embeddings, gamma, min_interval):
         g = int(peaks[-1])
         subgoals.append(g)
     return sorted(subgoals)
+    # END SOLUTION
 
 
 # ============================================================================ 3. Embeddings

@@ -99,25 +99,33 @@ LOGVAR_MIN, LOGVAR_MAX = -8.0, 4.0   # clamp for every log-variance (keeps the K
 # ============================================================================ 1. Densities
 def gaussian_log_prob(z, mu, logvar):
     """log N(z; mu, diag exp(logvar)), summed over the last dimension."""
+    # BEGIN SOLUTION (assignment 3)
     return -0.5 * (((z - mu) ** 2) * torch.exp(-logvar) + logvar + math.log(2 * math.pi)).sum(-1)
+    # END SOLUTION
 
 
 def gmm_log_prob(z, logits, mu, logvar):
     """log sum_k w_k N(z; mu_k, Sigma_k); z (B, Z), logits (B, K), mu/logvar (B, K, Z)."""
+    # BEGIN SOLUTION (assignment 3)
     log_w = F.log_softmax(logits, -1)                                        # (B, K)
     return torch.logsumexp(log_w + gaussian_log_prob(z[:, None], mu, logvar), -1)   # (B,)
+    # END SOLUTION
 
 
 def kl_single_sample(z, q_mu, q_logvar, logits, p_mu, p_logvar):
     # Eq. (11): KL(q || p_GMM) ~ log q(l_t | g(s_t), s_t, g) - log p(l_t | s_t, g),  l_t ~ q
+    # BEGIN SOLUTION (assignment 3)
     return gaussian_log_prob(z, q_mu, q_logvar) - gmm_log_prob(z, logits, p_mu, p_logvar)   # (B,)
+    # END SOLUTION
 
 
 def cyclical_beta(step, total, cycles, ratio, beta_max):
     """Fu et al. (2019): tau = (t mod ceil(T / M)) / (T / M); beta = tau / R while tau <= R, else 1."""
+    # BEGIN SOLUTION (assignment 3)
     period = total / cycles
     tau = (step % math.ceil(period)) / period
     return beta_max * min(1.0, tau / ratio)
+    # END SOLUTION
 
 
 # ============================================================================ 2. Networks
@@ -233,6 +241,7 @@ class Planner(nn.Module):
         --train-latent, docs/models.md): posterior (l_t ~ q, the policy's gradient reaching
         q), detached (l_t ~ q, no gradient), prior (l_t ~ p(l | s_t, g), a sample) or mode
         (the prior's top-mode mean, what a rollout uses; for validation)."""
+        # BEGIN SOLUTION (assignment 5)
         c = self.condition(s, g)                                             # (B, 2F)
         B = len(c)
         e_sub = self.encoder(sub.flatten(0, 1)).view(B, -1)                  # (B, n_sub C F) images, (B, n_sub D) states
@@ -248,6 +257,7 @@ class Planner(nn.Module):
         prior = self.prior(c)
         kl = kl_single_sample(l, q_mu, q_logvar, *prior).mean()
         info = {"recon": nll, "kl": kl, "mse": ((recon - target) ** 2).mean()}
+        # END SOLUTION
         if policy_latent not in LATENTS:
             raise ValueError(f"policy_latent {policy_latent!r} is not one of {LATENTS}")
         l_pol = (l if policy_latent == "posterior" else l.detach() if policy_latent == "detached"

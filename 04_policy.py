@@ -106,9 +106,11 @@ class GMMHead(nn.Module):
 
 def gmm_log_prob(a, logits, mu, std):
     """log sum_k w_k prod_j N(a_j; mu_kj, std_kj); a (..., A), logits (..., K), mu/std (..., K, A)."""
+    # BEGIN SOLUTION (assignment 4)
     z = (a.unsqueeze(-2) - mu) / std                                         # (..., K, A)
     log_n = (-0.5 * z ** 2 - torch.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)   # (..., K)
     return torch.logsumexp(F.log_softmax(logits, -1) + log_n, -1)            # (...,)
+    # END SOLUTION
 
 
 # ============================================================================ 2. Observation encoders
@@ -190,6 +192,7 @@ def lstm_step(rnn, x, state=None):
         [i, f, g, o] = W_ih x + b_ih + W_hh h + b_hh;  c' = s(f) c + s(i) tanh(g);  h' = s(o) tanh(c')
     the same numbers as rnn(x[:, None], state), about 4x faster for one step on a CPU, where
     the policy must keep up with the simulator (bench/eval_speed.py). x (B, F) -> h' (B, H)."""
+    # BEGIN SOLUTION (assignment 4)
     L, H = rnn.num_layers, rnn.hidden_size
     if state is None:
         state = (x.new_zeros(L, len(x), H), x.new_zeros(L, len(x), H))
@@ -203,6 +206,7 @@ def lstm_step(rnn, x, state=None):
         hs.append(x)
         cs.append(c)
     return x, (torch.stack(hs), torch.stack(cs))
+    # END SOLUTION
 
 
 # ============================================================================ 4. Standalone

@@ -124,8 +124,10 @@ def load_cells(results):
 
 def summarise(records):
     """Success per seed, then mean +- std over seeds (population std, as over the paper's five groups)."""
+    # BEGIN SOLUTION (assignment 6)
     rates = np.array([np.mean([r["success"] for r in rec["rollouts"]]) for rec in records])
     return float(rates.mean()), float(rates.std()), rates
+    # END SOLUTION
 
 
 # ============================================================================ 2. The agent
@@ -174,10 +176,12 @@ class Agent:
 # ============================================================================ 3. One rollout
 def fluctuations(progress, eta=0.1):
     """Steps t >= 1 at which any subgoal's progress drops by more than eta: progress (T, n_sub)."""
+    # BEGIN SOLUTION (assignment 6)
     p = np.asarray(progress, float).reshape(len(progress), -1)
     if len(p) < 2:
         return 0
     return int(((p[:-1] - p[1:]) > eta).any(1).sum())
+    # END SOLUTION
 
 
 class ProgressMap:
