@@ -97,6 +97,7 @@ class Table:
 
 EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES
 SEED_TAG = 2026                                   # keeps evaluation draws apart from collection's
+MAX_DRAWS = 20                                    # an expert failing this often in a row: a broken expert
 
 
 def at_scale(scale, cls=Args, **changes):
@@ -106,8 +107,8 @@ def at_scale(scale, cls=Args, **changes):
 
 # ============================================================================ 1. Results store
 def record_key(args, dataset, **extra):
-    """A cell's outcome-changing settings (all but its seed) and their short hash: 05's nested
-    configuration, the rollouts per seed, horizon, eta, the latent choice, the dataset's content."""
+    """A cell's outcome-changing settings (all but its seed: 05's whole configuration, rollouts, horizon,
+    eta, the latent acted on, the dataset's content) and their short hash."""
     outcome = {**cli.outcome(args, ("seeds",)), **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
     return outcome, cli.digest(outcome)
 
@@ -209,9 +210,6 @@ class ProgressMap:
         return self.progress[torch.cdist(q, self.frames).argmin(1).numpy()]
 
 
-MAX_DRAWS = 20        # a trial whose expert fails this often in a row stops the evaluation (a broken expert)
-
-
 def trial_seed(seed, i, draw=0):
     """The seed of trial (seed, i)'s draw `draw`: its initial state and its expert run depend on nothing else."""
     return [seed, i, draw, SEED_TAG]
@@ -224,11 +222,10 @@ def initial_state(env, seed, i, draw=0):
 
 
 def trial_goal(env, task, seed, i):
-    """Trial (seed, i)'s goal and draw. The scripted expert runs from the trial's initial state
-    exactly as a demonstration is collected (01's run_episode), and the goal is that episode's
-    last stored observation, the frame a training demo's goal is (docs/evaluation.md: the
-    state before the final, succeeding action). A draw whose expert fails is replaced by the
-    next draw (1, 2, ...), so no failed end state is ever a goal; deterministic in (seed, i)."""
+    """Trial (seed, i)'s goal and draw: the last stored observation of the expert's episode from
+    the trial's initial state, recorded as a demo is (01's run_episode): a training demo's goal
+    frame (docs/evaluation.md). A failed expert run is replaced by the next draw (1, 2, ...), so
+    no failed end state is ever a goal; deterministic in (seed, i)."""
     horizon, env.horizon = env.horizon, type(env).horizon_default   # the expert has the task's horizon
     try:
         for draw in range(MAX_DRAWS):
@@ -264,6 +261,11 @@ def rollout(env, task, agent, seed, i, progress_map=None, on_step=None):
     # draw: how many failed expert draws this trial replaced (expert success = trials / (trials + draws))
     return {"i": i, "success": int(success), "steps": steps, "draw": draw,
             "fluctuations": fluctuations(progress) if progress else 0, "progress": progress}
+
+
+def compact(rollouts):
+    """What a record keeps of each rollout: all but its per-step subgoal progress (the count stays)."""
+    return [{k: v for k, v in r.items() if k != "progress"} for r in rollouts]
 
 
 def expert_success(rollouts):
@@ -340,7 +342,7 @@ def evaluate(args):
                         "key": key, "outcome": outcome, "commit": artifacts.commit(), "args": dataclasses.asdict(args),
                         "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
                         "expert_success": expert_success(mine), "eta": args.eta,
-                        "wall_s": round(time.time() - t0, 1), "rollouts": mine})
+                        "wall_s": round(time.time() - t0, 1), "rollouts": compact(mine)})
                     t0 = time.time()
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
@@ -370,11 +372,6 @@ def mark_extremes(means, stds):
     best, worst = order[-1], order[0]
     return (int(best) if m[best] - m[order[-2]] > stds[best] else None,
             int(worst) if m[order[1]] - m[worst] > stds[worst] else None)
-
-
-def cell_text(m, s, best, worst):
-    t = "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
-    return f"**{t}**" if best else f"{t} (worst)" if worst else t
 
 
 def table(args):
@@ -445,7 +442,9 @@ def marked(stats):
     """A row's cells (mean ± std), the best bold and the worst marked by Table I's rule."""
     have = [j for j, (m, _) in enumerate(stats) if np.isfinite(m)]
     b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
-    return " | ".join(cell_text(m, s, b is not None and j == have[b], w is not None and j == have[w])
+    text = lambda m, s: "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
+    return " | ".join(f"**{text(m, s)}**" if b is not None and j == have[b] else
+                      f"{text(m, s)} (worst)" if w is not None and j == have[w] else text(m, s)
                       for j, (m, s) in enumerate(stats))
 
 
