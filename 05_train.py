@@ -91,6 +91,9 @@ class Args:
     """worker processes when the dataset has to be collected"""
     seed: cli.Natural = 0
     """seed for initialisation, batches and collection"""
+    threads: cli.Natural = 0
+    """torch threads for training (0: torch's own count, one per core); part of a run's identity, since
+    another count orders floating-point sums differently and the runs drift apart"""
     device: str = "cpu"
     """cpu | cuda"""
     kill_at: cli.Natural = 0
@@ -103,7 +106,7 @@ class Args:
 # The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
 SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
     "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "planner": {"hidden": (256, 256), "gan_weight": 0.0},
+    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 50, "planner": {"hidden": (256, 256), "gan_weight": 0.0},
                "policy_net": {"hidden": 256, "image_hidden": 400}},
 }
 
@@ -130,7 +133,9 @@ def resolve(args):
 def with_paths(args):
     """Default paths where none was given (docs/names.md): data/<task>[_image][_<scale>].hdf5 and
     runs/<task>/<obs>/<scale>/<policy>, plus a hash of the configuration where it is not the scale's."""
-    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy), ("steps",))
+    args = dataclasses.replace(args, threads=args.threads or torch.get_num_threads())   # the count used
+    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy, threads=args.threads),
+                       ("steps",))
     mine = cli.outcome(args, ("steps",))
     variant = "" if mine == base else "-" + cli.digest(mine)
     name = f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
@@ -377,6 +382,7 @@ def train_locked(args, ckpt_path, csv_path):
         raise TrainingError(f"{ckpt_path} exists (step {ck['step']} of {args.steps}); pass --resume to continue "
                             f"it or choose another --run folder.")
     torch.set_flush_denormal(True)   # tiny weights late in training make CPU math 2x slower otherwise
+    torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     train_set, stats = load_arrays(args, "train")

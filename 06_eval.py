@@ -107,8 +107,7 @@ def at_scale(scale, cls=Args, **changes):
 
 # ============================================================================ 1. Results store
 def record_key(args, dataset, **extra):
-    """A cell's outcome-changing settings (all but its seed: 05's whole configuration, rollouts, horizon,
-    eta, the latent acted on, the dataset's content) and their short hash."""
+    """A cell's outcome-changing settings (05's configuration, rollouts, horizon, eta, latent, data) and hash."""
     outcome = {**cli.outcome(args, ("seeds",)), **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
     return outcome, cli.digest(outcome)
 
@@ -120,7 +119,8 @@ def cell_path(results, task, obs, policy, scale, key, seed):
 
 def load_cells(results):
     """Every record; a corrupted one is named and moved aside (a rerun of its cell redoes it)."""
-    return [artifacts.read(p, artifacts.read_json, "result record") for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
+    paths = sorted(glob.glob(os.path.join(results, "cells", "*.json")))
+    return [artifacts.read(p, artifacts.read_json, "result record") for p in paths]
 
 
 def summarise(records):
@@ -222,10 +222,9 @@ def initial_state(env, seed, i, draw=0):
 
 
 def trial_goal(env, task, seed, i):
-    """Trial (seed, i)'s goal and draw: the last stored observation of the expert's episode from
-    the trial's initial state, recorded as a demo is (01's run_episode): a training demo's goal
-    frame (docs/evaluation.md). A failed expert run is replaced by the next draw (1, 2, ...), so
-    no failed end state is ever a goal; deterministic in (seed, i)."""
+    """Trial (seed, i)'s goal and draw: the last stored frame of the expert's episode, recorded as a
+    demo is (01's run_episode), the frame a training goal is (docs/evaluation.md). A failed expert
+    run is replaced by the next draw (1, 2, ...); deterministic in (seed, i)."""
     horizon, env.horizon = env.horizon, type(env).horizon_default   # the expert has the task's horizon
     try:
         for draw in range(MAX_DRAWS):
@@ -304,23 +303,25 @@ def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mo
 
 
 # ============================================================================ 5. Evaluate a cell
-def train_args(args):
-    """05's configuration inside an evaluation's: the cell trains (or resumes) with it."""
+def train_args(args):   # 05's configuration inside an evaluation's: the cell trains (or resumes) with it
     return training.with_paths(cli.narrow(training.Args, args, resume=True))
 
 
 def evaluate(args):
-    """Train if needed, then evaluate every seed not yet in the store; returns the records.
-    Names must be canonical (`training.resolve`); workers 0 means all cores."""
+    """Evaluate every seed not yet in the store (training the cell first if one is missing); returns the
+    records. Names must be canonical (`training.resolve`); workers 0 means all cores."""
     if args.act_latent not in ("mode", "sample"):
         raise UserError(f"unknown --act-latent {args.act_latent!r}; choose mode or sample.")
     args = dataclasses.replace(args, workers=args.workers or os.cpu_count() or 1)
     targs = train_args(args)
+    args = dataclasses.replace(args, threads=targs.threads)     # the training's thread count keys the records
     ckpt = os.path.join(targs.run, "checkpoint.pt")
-    training.train(targs)                  # a no-op when the checkpoint is complete
+    training.prepare(targs) if not os.path.exists(targs.dataset) else None     # the records need its hash
     outcome, key = record_key(args, targs.dataset)
     scale = args.scale + ("-sample" if args.act_latent == "sample" else "")   # sampled latents: a row of their own
     paths = [cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed) for seed in range(args.seeds)]
+    if not all(os.path.exists(p) for p in paths):
+        training.train(targs)              # a no-op when the checkpoint is complete
     with contextlib.ExitStack() as held:
         for path in paths:                 # a second evaluator of these records waits, then reuses them
             held.enter_context(artifacts.locked(path))

@@ -108,6 +108,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     assert run == os.path.join("runs", "coffee", "state", "course", "pds-l1")   # the scale's own configuration
     os.makedirs(run)
     os.symlink(tiny_run, os.path.join(run, "checkpoint.pt"))
+    args = dataclasses.replace(args, threads=evaluation.train_args(args).threads)    # as evaluate resolves it
     outcome, key = evaluation.record_key(args, coffee_file[0])
     done = {"task": "coffee", "obs": "state", "policy": "pds-l1", "seed": 0, "scale": "course", "outcome": outcome,
             "rollouts": [{"i": 0, "success": 1, "steps": 5, "draw": 0, "fluctuations": 0, "progress": []}]}
