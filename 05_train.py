@@ -106,7 +106,7 @@ class Args:
 # The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
 SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
     "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 50, "planner": {"hidden": (256, 256), "gan_weight": 0.0},
+    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "planner": {"hidden": (256, 256), "gan_weight": 0.0},
                "policy_net": {"hidden": 256, "image_hidden": 400}},
 }
 
