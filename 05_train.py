@@ -24,7 +24,7 @@ Sections
   6. The training loop (one trainer per run folder; `--resume` continues bit for bit)
 
 Run
-  python 05_train.py --policy pds-l1   # course, ~7.5 min on 2 cores -> runs/coffee/state/course/pds-l1/
+  python 05_train.py --policy pds-l1   # course, ~5 min on 2 cores -> runs/coffee/state/course/pds-l1/
 
 Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eval.py.
 """

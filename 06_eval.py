@@ -23,7 +23,7 @@ Sections
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: collect, label, train, evaluate
-  -> pds-l1  coffee  state  success 0.92 +- 0.06  (3 seeds x 20 rollouts)   11 min on 2 cores, fresh clone
+  -> pds-l1  coffee  state  success 0.85 +- 0.04  (3 seeds x 20 rollouts; ...)   8 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
   python 06_eval.py table                # results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
