@@ -30,9 +30,10 @@ if __name__ == "__main__":
             ep, env = D.run_episode(name, i, env=env)
             ok.append(ep["success"])
             lengths.append(len(ep["actions"]))
-            if ep["success"]:  # every plan step's predicate fires, in plan order
-                firsts = [int(np.argmax(v)) if v.any() else -1 for v in ep["signals"].values()]
-                steps_in_order.append(min(firsts) >= 0 and firsts == sorted(firsts))
+            if ep["success"]:  # every plan step's predicate fires, in plan order; the last (success)
+                *steps, last = env.plan()  # holds after the final action, in the state a demo does not store
+                firsts = [int(np.argmax(ep["signals"][s.name])) if ep["signals"][s.name].any() else -1 for s in steps]
+                steps_in_order.append(min(firsts, default=0) >= 0 and firsts == sorted(firsts) and last.done(env))
         print(f"{name:22s} success {np.mean(ok):.2f} ({sum(ok)}/{a.episodes})  mean length "
               f"{np.mean(lengths):.0f}  plan steps in order {np.mean(steps_in_order):.2f}  "
               f"({time.time() - t0:.0f} s)", flush=True)

@@ -15,9 +15,13 @@ def test_expert_succeeds_and_plan_fires_in_order(data, name):
     for seed in (0, 1):
         ep, env = data.run_episode(name, seed, env=env)
         assert ep["success"], f"{name} expert failed on seed {seed}"
-        firsts = [int(np.argmax(v)) if v.any() else -1 for v in ep["signals"].values()]
-        assert min(firsts) >= 0 and firsts == sorted(firsts), (name, firsts)
-        assert ep["signals"][list(ep["signals"])[-1]][-1] == 1  # last step = task success
+        # signals[t] is about s_t, recorded before a_t (as MimicGen records them): every step but the
+        # last fires in the stored frames, in order; the last is the task's success, which holds in the
+        # state after the final action, the one a demo does not store
+        *steps, last = env.plan()
+        firsts = [int(np.argmax(ep["signals"][s.name])) if ep["signals"][s.name].any() else -1 for s in steps]
+        assert min(firsts, default=0) >= 0 and firsts == sorted(firsts), (name, firsts)
+        assert last.done(env) and not ep["signals"][last.name][:-1].any()
         assert np.abs(ep["actions"]).max() <= 1.0
 
 
