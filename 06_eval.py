@@ -387,9 +387,9 @@ def table(args):
         outcome = {k: v for k, v in c.get("outcome", {}).items() if k != "policy"}
         row = (c["task"], c["obs"], c["scale"], cli.digest(outcome, 6))
         groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
-        settings[row] = outcome
         # the settings but the task's own (its name, its dataset): rows that average together
-        protocol[row] = cli.digest({k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")}, 6)
+        settings[row] = {k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")}
+        protocol[row] = cli.digest(settings[row], 6)
     tags = variant_tags(settings)
     name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
     cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
@@ -403,11 +403,12 @@ def table(args):
         expert = expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
         lines.append(f"| {name(*row)} | {row[1]} | " + marked(stats) + f" | {expert:.2f} |")
     averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
+    avg_tags = variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
     for obs, scale, proto in averages:
         members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
         present = [j for j in range(len(cols)) if np.isfinite(grid[members, j]).any()]
         common = [r for r in members if np.isfinite(grid[r, present]).all()]   # tasks every column has
-        tag = f" [{proto}]" if sum(a[:2] == (obs, scale) for a in averages) > 1 else ""
+        tag = avg_tags.get(("average", obs, scale, proto), "")
         label = f"average ({scale}{tag}, {len(common)} of {len(members)} tasks)"
         stats = [(grid[common, j].mean(), grid[common, j].std()) if common and j in present else (np.nan, 0.0)
                  for j in range(len(cols))]
@@ -477,8 +478,7 @@ def heatmap(grid, cols, rows, path):
     data.save_figure(fig, path, 120, say=False)
 
 
-def write_videos(args, ckpt):
-    """--video N: N rollout videos (videos.py draws them)."""
+def write_videos(args, ckpt):   # --video N: N rollout videos, drawn by videos.py
     import videos
     return videos.write(args, ckpt, sys.modules[__name__])
 
