@@ -16,7 +16,8 @@ simulator, `python 01_data.py generate`, is the MimicGen-generation issue's next
 
 Sections
   1. Poses: 4x4 homogeneous transforms from positions and xyzw quaternions
-  2. The object-centric transform of a segment, and interpolation between poses
+  2. The object-centric transform of a segment, interpolation between poses, and target
+     poses <-> OSC_POSE delta actions
   3. Segmentation of a source demo at its subtask termination signals
 
 Imports numpy and scipy only; imported by nothing yet.
@@ -62,6 +63,26 @@ def interpolate(T_from, T_to, steps):
     out = np.tile(np.eye(4), (steps, 1, 1))
     out[:, :3, :3], out[:, :3, 3] = rot.as_matrix(), pos
     return out
+
+
+OSC_MAX_DPOS, OSC_MAX_DROT = 0.05, 0.5    # robosuite's OSC_POSE output_max: 1 action unit = 5 cm, 0.5 rad
+
+
+def target_pose(T_eef, action):
+    """The pose an OSC_POSE delta action asks for: position + a[:3] 5 cm, and the rotation
+    by the axis-angle a[3:6] 0.5 rad applied in the world frame (robosuite's OSC)."""
+    out = np.eye(4)
+    out[:3, 3] = T_eef[:3, 3] + np.asarray(action[:3]) * OSC_MAX_DPOS
+    out[:3, :3] = Rotation.from_rotvec(np.asarray(action[3:6]) * OSC_MAX_DROT).as_matrix() @ T_eef[:3, :3]
+    return out
+
+
+def delta_action(T_eef, T_target):
+    """The OSC_POSE delta (6,) that moves from T_eef towards T_target, clipped to [-1, 1]
+    (MimicGen's conversion of a target pose to an action)."""
+    dpos = (T_target[:3, 3] - T_eef[:3, 3]) / OSC_MAX_DPOS
+    drot = Rotation.from_matrix(T_target[:3, :3] @ T_eef[:3, :3].T).as_rotvec() / OSC_MAX_DROT
+    return np.clip(np.concatenate([dpos, drot]), -1, 1)
 
 
 # ============================================================================ 3. Segmentation

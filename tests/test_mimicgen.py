@@ -59,6 +59,18 @@ def test_interpolation_is_linear_in_position_and_slerp_in_rotation():
     np.testing.assert_allclose(path[-1], b, atol=1e-12)
 
 
+def test_delta_actions_and_target_poses_round_trip_and_clip():
+    rng = np.random.default_rng(3)
+    T = rigid(rot_z(0.4), [0.1, 0.2, 1.0])
+    a = rng.uniform(-0.9, 0.9, 6)
+    target = mimicgen.target_pose(T, a)
+    np.testing.assert_allclose(target[:3, 3], T[:3, 3] + 0.05 * a[:3], atol=1e-12)   # 5 cm per unit
+    np.testing.assert_allclose(mimicgen.delta_action(T, target), a, atol=1e-9)        # and back
+    # a turn about z by 0.25 rad is the action (0, 0, 0, 0, 0, 0.5); a far target clips at 1
+    np.testing.assert_allclose(mimicgen.delta_action(T, rigid(rot_z(0.65), [0.1, 0.2, 1.0])), [0, 0, 0, 0, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(mimicgen.delta_action(T, rigid(rot_z(0.4), [1.1, 0.2, 1.0]))[:3], [1, 0, 0], atol=1e-12)
+
+
 def test_segmentation_at_the_signals_with_and_without_offsets():
     T = 40
     sig = {"grasp": (np.arange(T) >= 12).astype(int), "place": (np.arange(T) >= 30).astype(int),
