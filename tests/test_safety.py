@@ -4,6 +4,7 @@ corrupted files moved aside and named."""
 import glob
 import importlib
 import os
+import select
 import subprocess
 import sys
 import time
@@ -35,8 +36,16 @@ def race(target, *commands):
     waiting when it is released: then they really run at the same time."""
     with artifacts.locked(target):
         procs = [start(*c) for c in commands]
-        time.sleep(4)                                    # both are past their imports, waiting
-    return [(p.wait(timeout=300), *p.communicate()) for p in procs]
+        seen, deadline = ["" for _ in procs], time.time() + 120
+        while time.time() < deadline and not all("waiting for" in e for e in seen):   # each is at the lock,
+            for k, p in enumerate(procs):                                             # however slow its imports
+                if "waiting for" not in seen[k] and select.select([p.stderr], [], [], 0.1)[0]:
+                    seen[k] += p.stderr.readline()
+    results = []
+    for k, p in enumerate(procs):
+        out, err = p.communicate(timeout=300)
+        results.append((p.returncode, out, seen[k] + err))
+    return results
 
 
 @pytest.mark.slow
