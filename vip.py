@@ -190,8 +190,9 @@ def encoder(dataset, frames_, cfg, device="cpu"):
     path, fp = weights_path(dataset), vip_fingerprint(dataset, cfg)
     enc = FrameEncoder(cfg.vip_dim)
     with artifacts.locked(path):
-        if os.path.exists(path) and load_weights(path)[1] == fp:
-            enc.load_state_dict(load_weights(path)[0])
+        weights, made_from = load_weights(path) if os.path.exists(path) else (None, None)
+        if made_from == fp:
+            enc.load_state_dict(weights)
             return enc.to(device).eval()
         enc = train_vip(frames_, cfg, device)
         tmp = path + ".partial"
