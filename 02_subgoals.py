@@ -435,7 +435,7 @@ def variance(dataset, eps=0.0):
     print(f"  {'definition':12s}" + "".join(f"{col:>13s}" for col in table) + "  paper (MimicGen)")
     for c in sorted(SINGLE, key=table[head].get, reverse=True):
         print(f"  {c:12s}" + "".join(f"{table[col][c]:13.4g}" for col in table) + f"{PAPER_VARIANCE.get(c, '-'):>18}")
-    plt = data.pyplot()
+    plt = artifacts.pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.4))
     width = 0.8 / len(table)
     for j, (col, row) in enumerate(table.items()):
@@ -446,14 +446,14 @@ def variance(dataset, eps=0.0):
            title=os.path.basename(dataset))
     ax.legend(fontsize=8)
     fig.tight_layout()
-    data.save_figure(fig, os.path.splitext(dataset)[0] + ".variance.png", 110)
+    artifacts.save_figure(fig, os.path.splitext(dataset)[0] + ".variance.png", 110)
     return table
 
 
 # ============================================================================ 6. Timeline
 def plot_timeline(dataset, demo=0):
     """One demo's subgoal frames per definition (a dual's two in two colours), with thumbnails."""
-    plt = data.pyplot()
+    plt = artifacts.pyplot()
     with data.open_dataset(dataset) as f:
         names = data.check_layout(f)
         if demo >= len(names):
@@ -481,7 +481,7 @@ def plot_timeline(dataset, demo=0):
             a.axis("off")
     fig.suptitle(f"{os.path.basename(dataset)} {name}: subgoal frames per definition "
                  f"(thumbnails at visual-I and language-I subgoals)", fontsize=9, y=0.995)
-    return data.save_figure(fig, os.path.splitext(dataset)[0] + f".timeline_demo_{demo}.png", 110)
+    return artifacts.save_figure(fig, os.path.splitext(dataset)[0] + f".timeline_demo_{demo}.png", 110)
 
 
 def main(args):

@@ -320,7 +320,7 @@ def check_terms(terms, step, ckpt_path, limit=1e6):
 
 
 def plot_losses(csv_path, png_path):
-    plt = data.pyplot()
+    plt = artifacts.pyplot()
     with open(csv_path) as f:
         rows = list(csv.DictReader(f))
     if not rows:
@@ -340,7 +340,7 @@ def plot_losses(csv_path, png_path):
         if len(panel) > 1:
             ax.legend(fontsize=7)
     fig.tight_layout()
-    data.save_figure(fig, png_path, 100, say=False)
+    artifacts.save_figure(fig, png_path, 100, say=False)
 
 
 # ============================================================================ 6. Training loop

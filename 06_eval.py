@@ -465,7 +465,7 @@ def fluctuation_summary(cells):
 
 
 def heatmap(grid, cols, rows, path):
-    plt = data.pyplot()
+    plt = artifacts.pyplot()
     fig, ax = plt.subplots(figsize=(1.1 * len(cols) + 2, 0.5 * len(rows) + 1.5))
     ax.imshow(grid, cmap="viridis", vmin=0, vmax=1, aspect="auto")
     ax.set_xticks(range(len(cols)), cols, rotation=45, ha="right")
@@ -475,7 +475,7 @@ def heatmap(grid, cols, rows, path):
             ax.text(c, r, f"{v:.2f}", ha="center", va="center", color="w" if v < 0.6 else "k", fontsize=8)
     ax.set_title("success rate (Table I layout)")
     fig.tight_layout()
-    data.save_figure(fig, path, 120, say=False)
+    artifacts.save_figure(fig, path, 120, say=False)
 
 
 def write_videos(args, ckpt):   # --video N: N rollout videos, drawn by videos.py

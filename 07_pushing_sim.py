@@ -228,7 +228,7 @@ def table(args):
 
 
 def bars(got, task_list, path, obs):
-    plt = data.pyplot()
+    plt = artifacts.pyplot()
     pols = [p for p in subgoals.POLICIES if any((p, t) in got for t in task_list)]
     fig, axes = plt.subplots(1, len(task_list), figsize=(5.5 * len(task_list), 3.4), squeeze=False)
     x = np.arange(len(pols))
@@ -242,7 +242,7 @@ def bars(got, task_list, path, obs):
         ax.set_title(": ".join(TASKS[t]))
         ax.legend(fontsize=8)
     fig.tight_layout()
-    data.save_figure(fig, path, 120, say=False)
+    artifacts.save_figure(fig, path, 120, say=False)
 
 
 # ============================================================================ 4. Fig. 5(d, e)
@@ -250,7 +250,7 @@ def figure(args, columns=4):
     """From trial 0's initial state, follow the expert's run; at `columns` states along it
     show the real frame (top), the planner's decoded subgoal image(s) there (middle), and the
     expert's real frame nearest to the (first) decoded subgoal, with its time (bottom)."""
-    plt = data.pyplot()
+    plt = artifacts.pyplot()
     import tasks
     task, policy = args.figure_task, args.figure_policy
     if not subgoals.parts(policy):
@@ -278,7 +278,7 @@ def figure(args, columns=4):
     fig.tight_layout()
     os.makedirs(args.results, exist_ok=True)
     path = os.path.join(args.results, f"fig5_{task}_{policy}.png")
-    data.save_figure(fig, path, 120)
+    artifacts.save_figure(fig, path, 120)
     return path
 
 

@@ -10,16 +10,20 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
 - `set_aside(path, why)`: a corrupted or retired file is moved, never deleted, to
   `<path>.<why>-<time>`, and the caller says where it went; `read(path, reader, what)` does
   it for a file its reader cannot read, and names the file in a one-line error.
+- `write_once(path, write, overwrite)`: make a file that must not be there yet (a dataset);
+  with overwrite, `retire` moves the old one and what was built beside it aside first.
 - `append_log` / `rewind_log`: a CSV log of a run, one row per logged step; a resumed run
   rewinds it to its checkpoint's step, so no row appears twice.
 - `write_json` / `read_json` / `commit`: a result record, written atomically, and the
   commit of the code that made it.
+- `pyplot()` / `save_figure(fig, path)`: figures go to files (matplotlib's Agg backend).
 
 Imported by 01_data.py and later chapters; imports the standard library and tasks' UserError.
 """
 import contextlib
 import csv
 import fcntl
+import glob
 import hashlib
 import json
 import os
@@ -77,6 +81,30 @@ def set_aside(path, why):
     return new
 
 
+def write_once(path, write, overwrite=False, exist_ok=False):
+    """write() makes `path`, under its lock (a second writer waits). If the file exists by then:
+    keep it (exist_ok: another process made it meanwhile; returns False), refuse, or (overwrite)
+    first move it and what was built beside it (`<stem>.*`: labels, VIP weights, plots) aside."""
+    with locked(path):
+        if os.path.exists(path) and exist_ok:
+            return False
+        if os.path.exists(path) and not overwrite:
+            raise UserError(f"{path} exists; pass --overwrite to replace it (the labels and VIP weights built on "
+                            f"it are moved aside, runs and records built on it become stale), or another --out.")
+        if os.path.exists(path):
+            retire(path)
+        write()
+        return True
+
+
+def retire(path):
+    """Move a file that is being replaced, and what was built beside it, aside, never deleted.
+    Checkpoints and result records carry the old file's fingerprint: they are stale now."""
+    for p in sorted(glob.glob(glob.escape(os.path.splitext(path)[0]) + ".*")):
+        if not p.endswith(".lock") and ".retired-" not in p and ".corrupt-" not in p:
+            print(f"moved {p} aside to {set_aside(p, 'retired')}")
+
+
 def read(path, reader, what):
     """reader(path), or None if there is no file. A file the reader cannot read is moved
     aside and named in a UserError; a rerun rebuilds it."""
@@ -131,3 +159,19 @@ def commit():
                               cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip() or "unknown"
     except OSError:
         return "unknown"
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend: figures go to files, no display needed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save_figure(fig, path, dpi=110, say=True):
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    if say:
+        print(f"wrote {path}")
+    return path

@@ -10,20 +10,35 @@ poses are carried into the new pose of the subtask's reference object,
 with a linear interpolation from where the robot is to the segment's first pose, action
 noise, and the source's gripper actions; an episode that fails is discarded.
 
-This file holds the geometry and the segmentation, each a pure function tested against an
-independent computation (tests/test_mimicgen.py). The generator that runs them in the
-simulator, `python 01_data.py generate`, is the MimicGen-generation issue's next step.
+Sections 1-3 are pure functions, each tested against an independent computation
+(tests/test_mimicgen.py); 4-6 run them in the simulator (docs/mimicgen.md).
 
 Sections
   1. Poses: 4x4 homogeneous transforms from positions and xyzw quaternions
   2. The object-centric transform of a segment, interpolation between poses, and target
      poses <-> OSC_POSE delta actions
   3. Segmentation of a source demo at its subtask termination signals
+  4. datagen_info: what MimicGen records at every step, and the task specs (subtasks and
+     their reference objects, from MimicGen's task configs)
+  5. Generation of one episode
+  6. `python 01_data.py generate`: many episodes in worker processes -> one file
 
-Imports numpy and scipy only; imported by nothing yet.
+Run
+  python 01_data.py generate --task coffee --source data/coffee_source.hdf5 --n 100 --workers 2
+
+Imports numpy and scipy at the top, 01_data.py and tasks/ when it generates; 01_data.py
+imports it (it records datagen_info and runs `generate`).
 """
+import importlib
+import json
+import os
+from dataclasses import dataclass
+from typing import Literal, Optional
+
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
+
+import cli
 
 
 # ============================================================================ 1. Poses
@@ -102,12 +117,13 @@ def subtask_ends(signals, order, T):
 
 def segments(signals, order, T, offset_range=(0, 0), rng=None):
     """[(start, end)] per subtask, ends moved by an offset drawn from `offset_range` (MimicGen's
-    subtask_term_offset_range), kept inside (start, T]; the last end is always T."""
+    subtask_term_offset_range: one (lo, hi) for every end, or one per end), kept inside
+    (start, T]; the last end is always T."""
     ends = subtask_ends(signals, order, T)
-    lo, hi = offset_range
-    if (lo, hi) != (0, 0):
+    ranges = [offset_range] * (len(ends) - 1) if np.ndim(offset_range) == 1 else list(offset_range)
+    if any(tuple(r) != (0, 0) for r in ranges):
         rng = rng or np.random.default_rng(0)
-        ends = [int(e + rng.integers(lo, hi + 1)) for e in ends[:-1]] + [T]
+        ends = [int(e + rng.integers(lo, hi + 1)) for e, (lo, hi) in zip(ends[:-1], ranges)] + [T]
     out, start = [], 0
     for e in ends:
         e = min(max(e, start + 1), T)
@@ -116,3 +132,261 @@ def segments(signals, order, T, offset_range=(0, 0), rng=None):
     if out[-1][1] != T or any(b <= a for a, b in out):
         raise ValueError(f"subtask boundaries {ends} do not split a demo of {T} frames into non-empty segments")
     return out
+
+
+# ============================================================================ 4. datagen_info and task specs
+@dataclass(frozen=True)
+class Subtask:
+    """One object-centric subtask of MimicGen's task spec."""
+    object: str                 # object_ref: its poses carry the segment into a new scene
+    signal: Optional[str]       # subtask_term_signal: the plan step whose 0 -> 1 ends it (None: the last)
+    offset: tuple = (0, 0)      # subtask_term_offset_range
+
+
+def spec(*rows):
+    return [Subtask(o, s, tuple(r)) for o, s, r in rows]
+
+
+# MimicGen's task configs (its configs/robosuite.py), with our plan's step names for the signals;
+# `OBJECTS` names each reference object's body in our scenes. push1/push2 (07) are not MimicGen
+# tasks: their specs are our choice (behind and against the box, then relative to the goal mark).
+OBJECTS = {
+    "coffee": {"coffee_pod": "coffee_pod_main", "coffee_machine": "coffee_machine_main"},
+    "threading": {"needle": "needle_main", "tripod": "tripod_main"},
+    "three_piece_assembly": {"piece_1": "piece_1_main", "piece_2": "piece_2_main", "base": "base_main"},
+    "mug_cleanup": {"drawer": "cabinet_drawer", "object": "mug_main"},
+    "hammer_cleanup": {"drawer": "cabinet_drawer", "hammer": "hammer_main"},
+    "kitchen": {"button": "button_main", "pot": "pot_main", "stove": "stove_main", "bread": "bread_main",
+                "serving_region": "serving_main"},
+    "coffee_preparation": {"mug": "mug_main", "coffee_machine": "coffee_machine_main", "drawer": "cabinet_drawer",
+                           "coffee_pod": "coffee_pod_main"},
+    "push1": {"box": "box_main", "goal": "goal_main"},
+    "push2": {"box": "box_main", "obstacle": "obstacle_main", "goal": "goal_main"},
+}
+SUBTASKS = {
+    "coffee": spec(("coffee_pod", "grasp", (5, 10)), ("coffee_machine", None, (0, 0))),
+    "threading": spec(("needle", "grasp", (5, 10)), ("tripod", None, (0, 0))),
+    "three_piece_assembly": spec(("piece_1", "grasp_1", (5, 10)), ("base", "insert_1", (5, 10)),
+                                 ("piece_2", "grasp_2", (5, 10)), ("piece_1", None, (0, 0))),
+    "mug_cleanup": spec(("drawer", "open", (10, 20)), ("object", "grasp", (10, 20)), ("drawer", None, (0, 0))),
+    "hammer_cleanup": spec(("drawer", "open", (10, 20)), ("hammer", "grasp", (10, 20)), ("drawer", None, (0, 0))),
+    "kitchen": spec(("button", "stove_on", (10, 20)), ("pot", "grasp_pot", (10, 20)),
+                    ("stove", "pot_on_stove", (10, 20)), ("bread", "grasp_bread", (10, 20)),
+                    ("pot", "bread_in_pot", (10, 20)), ("serving_region", "serve", (10, 20)),
+                    ("button", None, (0, 0))),
+    "coffee_preparation": spec(("mug", "grasp_mug", (5, 10)), ("coffee_machine", "place_mug", (5, 10)),
+                               ("drawer", "open_drawer", (5, 10)), ("coffee_pod", "grasp_pod", (5, 10)),
+                               ("coffee_machine", None, (0, 0))),
+    "push1": spec(("box", "contact", (0, 0)), ("goal", None, (0, 0))),
+    "push2": spec(("box", "contact", (0, 0)), ("obstacle", "around", (0, 0)), ("goal", None, (0, 0))),
+}
+
+
+def body_pose(env, body):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = env.body_mat(body), env.body_pos(body)
+    return T
+
+
+def eef_pose(env):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = env.eef_mat, env.eef_pos
+    return T
+
+
+def datagen_info(env, action):
+    """MimicGen's datagen_info before env.step(action): the eef pose, each reference object's
+    pose, the pose the OSC controller is asked for, and the gripper action."""
+    T = eef_pose(env)
+    return {"eef_pose": T, "object_poses": {k: body_pose(env, b) for k, b in OBJECTS.get(env.key, {}).items()},
+            "target_pose": target_pose(T, action), "gripper_action": np.asarray(action[6:7], np.float64)}
+
+
+def _data():
+    return importlib.import_module("01_data")
+
+
+def datagen_by_replay(env, demo):
+    """datagen_info for a stored demo that lacks it (a user's own teleoperated file): reset to
+    each stored state and read the poses there; the term signals too if the file has none."""
+    _data().reset_to(env, demo["states"][0], demo["model_file"] or None)
+    rows, sig = [], []
+    for s, a in zip(demo["states"], demo["actions"]):
+        _data().reset_to(env, s)
+        rows.append(datagen_info(env, a))
+        sig.append(env.plan_signals())
+    out = {k: np.stack([r[k] for r in rows]) for k in ("eef_pose", "target_pose", "gripper_action")}
+    out["object_poses"] = {k: np.stack([r["object_poses"][k] for r in rows]) for k in rows[0]["object_poses"]}
+    out["subtask_term_signals"] = demo["signals"] or {k: np.array([r[k] for r in sig]) for k in sig[0]}
+    return out
+
+
+def read_tree(group):
+    return {k: read_tree(v) if hasattr(v, "keys") else v[()] for k, v in group.items()}
+
+
+def load_sources(path, task, env=None):
+    """The successful demos of a robomimic-layout file as MimicGen's sources: [{name, T, info}],
+    `info` the demo's datagen_info (read, or recomputed by replay where the file lacks it)."""
+    data, tasks = _data(), importlib.import_module("tasks")
+    need = {"eef_pose", "target_pose", "gripper_action", "object_poses", "subtask_term_signals"}
+    out = []
+    with data.open_dataset(path) as f:
+        for name in data.check_layout(f, path):
+            g = f["data"][name]
+            if not int(g.attrs.get("success", 1)):
+                continue
+            info = read_tree(g["datagen_info"]) if "datagen_info" in g else {}
+            if not need <= set(info) or set(OBJECTS[task]) - set(info["object_poses"]):
+                env = env or tasks.make(task)
+                info = datagen_by_replay(env, data.load_demo(f, name, []))
+            out.append({"name": name, "T": len(g["actions"]), "info": info})
+    if not out:
+        raise data.UserError(f"{path} has no successful demos to generate from; collect source demos with "
+                             f"`python 01_data.py collect --task {task} --n 10 --out {path}`.")
+    return out
+
+
+# ============================================================================ 5. One generated episode
+GEN_TAG = 1017          # keeps generated scenes apart from collection's and evaluation's draws
+
+
+def select_source(sources, bounds, i, subtask, cur_object, rng, strategy="random", nn_k=3):
+    """MimicGen's source selection for subtask i: a random source demo, or ("nearest") one of
+    the nn_k whose reference object, at the segment's start, is posed nearest to it now
+    (distance: position in m + rotation angle in rad, MimicGen's unit weights)."""
+    if strategy == "random":
+        return int(rng.integers(len(sources)))
+    dist = []
+    for src, b in zip(sources, bounds):
+        T = src["info"]["object_poses"][subtask.object][b[i][0]]
+        angle = np.linalg.norm(Rotation.from_matrix(T[:3, :3].T @ cur_object[:3, :3]).as_rotvec())
+        dist.append(np.linalg.norm(T[:3, 3] - cur_object[:3, 3]) + angle)
+    return int(rng.choice(np.argsort(dist)[:nn_k]))
+
+
+def generate_episode(env, task, sources, seed, noise=0.05, interpolation_steps=5, selection="random",
+                     per_subtask=False, images=False):
+    """One MimicGen attempt in a new scene (mimicgen.py's docstring; docs/mimicgen.md).
+
+    For each subtask: draw the segment ends (term signal + offset) of every source, pick a
+    source, carry its segment's target poses into the reference object's pose now, bridge to it
+    from the last target (from the robot's pose for the first subtask) with noise-free linear
+    interpolation, and execute every pose as an OSC delta from where the eef is, with Gaussian
+    action noise and the source's gripper actions. Recorded as collection records (01's Recorder).
+    """
+    data, spec = _data(), SUBTASKS[task]
+    seed = [int(x) for x in np.atleast_1d(seed)]
+    env.rng = np.random.default_rng([*seed, 0])                     # the new scene
+    rng = np.random.default_rng([*seed, 2])                         # offsets, selection, noise
+    rec = data.Recorder(env, env.reset(), images)
+    order = [s.signal for s in spec[:-1]] + ["(end)"]
+    bounds = [segments(s["info"]["subtask_term_signals"], order, s["T"], [t.offset for t in spec[:-1]], rng)
+              for s in sources]
+    src, last, chosen, labels = None, None, [], []
+    for i, sub in enumerate(spec):
+        cur = datagen_info(env, np.zeros(7))
+        if src is None or per_subtask:
+            src = select_source(sources, bounds, i, sub, cur["object_poses"][sub.object], rng, selection)
+        a, b = bounds[src][i]
+        S = sources[src]["info"]
+        poses, grip = S["target_pose"][a:b], S["gripper_action"][a:b]
+        if i == 0:      # MimicGen: the first segment starts at the source's eef pose, then its targets
+            poses, grip = np.concatenate([S["eef_pose"][a:a + 1], poses]), np.concatenate([grip[:1], grip])
+        # T_W_C' = T_W_O' (T_W_O)^-1 T_W_C, O at the segment's start in the source, O' now
+        poses = transform_segment(poses, S["object_poses"][sub.object][a], cur["object_poses"][sub.object])
+        start = cur["eef_pose"] if last is None else last
+        bridge = interpolate(start, poses[0], interpolation_steps + 1)[:-1]     # strictly between
+        plan = [(p, grip[0], 0.0) for p in bridge] + [(p, g, noise) for p, g in zip(poses, grip)]
+        chosen.append((src, a, b))
+        for T_target, g, eps in plan:
+            arm = delta_action(eef_pose(env), T_target)
+            if eps:
+                arm = np.clip(arm + eps * rng.standard_normal(6), -1, 1)
+            labels.append(src)
+            # DEVIATION: the episode ends at success, as collected ones do (MimicGen runs the whole
+            # plan and checks success at any step): the same thing for a demo's last frame.
+            if rec.step(np.concatenate([arm, g])):
+                break
+        last = poses[-1]
+        if rec.done:
+            break
+    prov = {"src_demo_inds": np.array([c[0] for c in chosen]), "src_demo_labels": np.array(labels)[:, None],
+            "src_segments": np.array([c[1:] for c in chosen])}
+    return rec.episode(seed=seed, provenance=prov)
+
+
+# ============================================================================ 6. generate: many episodes -> one file
+@dataclass
+class Args:
+    """`generate`: MimicGen's generation from source demos, written in MimicGen's layout."""
+    task: str = "coffee"
+    """task name (docs/names.md)"""
+    source: str = ""
+    """robomimic-layout file of source demos (default data/<task>_source.hdf5)"""
+    n: cli.Count = 100
+    """successful demos to generate"""
+    workers: cli.Count = 1
+    """worker processes"""
+    seed: cli.Natural = 0
+    """attempt i uses seed (seed, i, GEN_TAG): the same file whatever the worker count"""
+    noise: cli.NonNegative = 0.05
+    """action noise on the arm dimensions (MimicGen's action_noise)"""
+    interpolation_steps: cli.Natural = 5
+    """poses bridging one segment to the next (MimicGen's num_interpolation_steps)"""
+    selection: Literal["random", "nearest"] = "random"
+    """source selection: random (MimicGen's default) or nearest reference-object pose (nn_k 3)"""
+    per_subtask: bool = False
+    """select a source per subtask (MimicGen's select_src_per_subtask; default: one per episode)"""
+    images: bool = False
+    """also store 84x84 agentview and eye-in-hand frames"""
+    camera_size: cli.Count = 84
+    """image side in pixels"""
+    max_attempts: cli.Natural = 0
+    """give up after this many attempts (0: 10 n + 20)"""
+    valid_frac: cli.NonNegative = 0.1
+    """fraction of successful demos in mask/valid"""
+    out: str = ""
+    """output path; default data/<task>_generated.hdf5 (_generated_image with --images)"""
+    overwrite: bool = False
+    """replace an existing file (what was built on it is moved aside)"""
+
+
+_WORKER = {}
+
+
+def _worker(job):
+    """Worker process entry: one attempt; the env and the sources are loaded once per process."""
+    task, source, seed, opts = job
+    key = (task, opts["images"], opts["camera_size"], source)
+    if _WORKER.get("key") != key:
+        env = importlib.import_module("tasks").make(task, use_camera_obs=opts["images"], camera_size=opts["camera_size"])
+        _WORKER.update(key=key, env=env, sources=load_sources(source, task, env))
+    kw = {k: opts[k] for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images")}
+    return generate_episode(_WORKER["env"], task, _WORKER["sources"], seed, **kw)
+
+
+def generate(args, exist_ok=False):
+    """Generate until `n` attempts succeed; failures are kept under mask/failed (MimicGen keeps
+    them in a separate file), and data.attrs['mimicgen'] records the success rate and settings."""
+    data, tasks = _data(), importlib.import_module("tasks")
+    task = tasks.resolve(args.task)
+    Env, _ = tasks.get(task)
+    if task not in SUBTASKS:
+        raise data.UserError(f"task {task!r} has no MimicGen task spec; choose one of: {', '.join(SUBTASKS)}.")
+    source = args.source or os.path.join("data", f"{task}_source.hdf5")
+    names = [s["name"] for s in load_sources(source, task)]        # a bad source fails here, not in a worker
+    out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
+    opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",
+                                          "camera_size")}
+    tally = {"attempts": 0, "successes": 0}
+    eps = data.attempts(_worker, lambda i: (task, source, [args.seed, i, GEN_TAG], opts), args.n, args.workers,
+                        args.max_attempts or 10 * args.n + 20, keep_failures=True, desc=f"generate {task}", tally=tally)
+
+    def record():
+        rate = tally["successes"] / max(tally["attempts"], 1)
+        print(f"generation success rate {tally['successes']}/{tally['attempts']} = {rate:.3f}")
+        return {"mimicgen": json.dumps({**tally, "success_rate": rate, "source": os.path.abspath(source),
+                                        "source_demos": names, "seed": args.seed, **opts})}
+
+    return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok, record)

@@ -1,5 +1,7 @@
 """mimicgen.py: the object-centric pose transform against hand-built rigid motions and a round
 trip; interpolation; MimicGen's segmentation on hand-made signals."""
+import json
+
 import numpy as np
 import pytest
 
@@ -88,3 +90,168 @@ def test_segmentation_at_the_signals_with_and_without_offsets():
         assert 9 <= seg[0][1] <= 17 and 27 <= seg[1][1] <= 35
     with pytest.raises(ValueError, match="never turns on"):
         mimicgen.segments({"a": np.zeros(5, int), "b": np.zeros(5, int)}, ["a", "b"], 5)
+
+
+# ----------------------------------------------------------------------------- datagen_info and generation
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+
+def test_datagen_info_is_recorded_before_each_step_and_recomputed_by_replay(data, coffee_file):
+    path, eps = coffee_file
+    src = mimicgen.load_sources(path, "coffee")
+    assert [s["name"] for s in src] == ["demo_0", "demo_1"]
+    ep, info = eps[0], src[0]["info"]
+    T = len(ep["actions"])
+    assert info["eef_pose"].shape == (T, 4, 4) and info["gripper_action"].shape == (T, 1)
+    # independent: the eef pose is at the stored observation's eef position, and turned from the
+    # hand body's quaternion (robot0_eef_quat, xyzw) by the grip site's fixed offset
+    np.testing.assert_allclose(info["eef_pose"][:, :3, 3], ep["obs"]["robot0_eef_pos"], atol=1e-9)
+    R_obs = Rotation.from_quat(ep["obs"]["robot0_eef_quat"]).as_matrix()
+    offset = np.swapaxes(R_obs, 1, 2) @ info["eef_pose"][:, :3, :3]
+    np.testing.assert_allclose(offset, np.broadcast_to(offset[0], offset.shape), atol=1e-5)
+    # the pod's pose is the `object` vector's first 7 numbers (position, xyzw quaternion)
+    np.testing.assert_allclose(info["object_poses"]["coffee_pod"][:, :3, 3], ep["obs"]["object"][:, :3], atol=1e-9)
+    # the target asks for 5 cm per action unit from where the eef is; the gripper action is a[6]
+    np.testing.assert_allclose(info["target_pose"][:, :3, 3] - info["eef_pose"][:, :3, 3],
+                               0.05 * ep["actions"][:, :3], atol=1e-6)
+    np.testing.assert_allclose(info["gripper_action"][:, 0], ep["actions"][:, 6], atol=1e-6)
+    # round trip: a file without datagen_info gets the same numbers back by replaying its states
+    import tasks
+    again = mimicgen.datagen_by_replay(tasks.make("coffee"), {**ep, "signals": {}})
+    for k in ("eef_pose", "target_pose", "gripper_action"):
+        np.testing.assert_allclose(again[k], info[k], atol=1e-6, err_msg=k)   # 1e-7: rounding in MuJoCo
+    for k in info["object_poses"]:
+        np.testing.assert_allclose(again["object_poses"][k], info["object_poses"][k], atol=1e-6, err_msg=k)
+    for k, v in ep["signals"].items():
+        np.testing.assert_array_equal(again["subtask_term_signals"][k], v)
+
+
+def test_segmentation_of_a_hand_made_file_in_mimicgens_layout(data, tmp_path):
+    """A file written by hand with h5py, as MimicGen writes one: no mask, no rewards, dones or plan."""
+    import h5py
+    path = str(tmp_path / "hand.hdf5")
+    T = 30
+    with h5py.File(path, "w") as f:
+        d = f.create_group("data")
+        d.attrs["env_args"] = '{"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}}'
+        g = d.create_group("demo_0")
+        g["actions"] = np.zeros((T, 7))
+        g["states"] = np.zeros((T, 34))
+        g["obs/robot0_eef_pos"] = np.zeros((T, 3))
+        dg = g.create_group("datagen_info")
+        for k in ("eef_pose", "target_pose"):
+            dg[k] = np.tile(np.eye(4), (T, 1, 1))
+        dg["gripper_action"] = np.zeros((T, 1))
+        for k in ("coffee_pod", "coffee_machine"):
+            dg[f"object_poses/{k}"] = np.tile(np.eye(4), (T, 1, 1))
+        dg["subtask_term_signals/grasp"] = (np.arange(T) >= 11).astype(int)
+    src = mimicgen.load_sources(path, "coffee")
+    order = ["grasp", "(end)"]
+    assert mimicgen.segments(src[0]["info"]["subtask_term_signals"], order, T) == [(0, 11), (11, 30)]
+    # Coffee's spec moves the grasp boundary 5 to 10 steps later, as MimicGen's config does
+    ends = {mimicgen.segments(src[0]["info"]["subtask_term_signals"], order, T,
+                              [s.offset for s in mimicgen.SUBTASKS["coffee"][:-1]], np.random.default_rng(k))[0][1]
+            for k in range(40)}
+    assert ends <= set(range(16, 22)) and len(ends) > 3
+
+
+def test_every_spec_names_its_plan_steps_and_objects():
+    import tasks
+    for task, spec in mimicgen.SUBTASKS.items():
+        env_cls, _ = tasks.get(task)
+        assert spec[-1].signal is None and spec[-1].offset == (0, 0), task
+        assert {s.object for s in spec} <= set(mimicgen.OBJECTS[task]), task
+        env = tasks.make(task)
+        steps = [s.name for s in env.plan()]
+        assert all(s.signal in steps for s in spec[:-1]), task
+        signal_order = [steps.index(s.signal) for s in spec[:-1]]
+        assert signal_order == sorted(signal_order), task
+        for body in mimicgen.OBJECTS[task].values():
+            env.body_pos(body)                                   # a body of the scene
+
+
+def test_nearest_selection_picks_among_the_nearest_reference_poses():
+    def src(x):
+        T = np.tile(np.eye(4), (4, 1, 1))
+        T[:, 0, 3] = x
+        return {"info": {"object_poses": {"o": T}}}
+    sources = [src(x) for x in (0.0, 0.5, 0.11, 0.09, 2.0)]
+    bounds = [[(0, 2), (2, 4)]] * 5
+    now = np.eye(4)
+    now[0, 3] = 0.1
+    sub = mimicgen.Subtask("o", None)
+    picks = {mimicgen.select_source(sources, bounds, 0, sub, now, np.random.default_rng(k), "nearest", nn_k=3)
+             for k in range(50)}
+    assert picks == {0, 2, 3}
+    assert mimicgen.select_source(sources, bounds, 0, sub, now, np.random.default_rng(0), "nearest", nn_k=1) in (2, 3)
+
+
+@pytest.fixture(scope="module")
+def generated(data, coffee_file, tmp_path_factory):
+    """Two generated Coffee demos from the two scripted source demos, with 1 and with 2 workers."""
+    src, _ = coffee_file
+    out = {}
+    for w in (1, 2):
+        path = str(tmp_path_factory.mktemp(f"gen{w}") / "coffee_generated.hdf5")
+        mimicgen.generate(mimicgen.Args(task="coffee", source=src, n=2, workers=w, out=path, valid_frac=0.5))
+        out[w] = path
+    return out
+
+
+@pytest.mark.slow
+def test_generated_file_keeps_the_layout_and_records_provenance(data, generated, coffee_file):
+    import h5py
+    path = generated[1]
+    with data.open_dataset(path) as f, data.open_dataset(coffee_file[0]) as c:
+        m = data.masks(f)
+        assert len(m["train"]) + len(m["valid"]) == 2 and "failed" in m
+        record = json.loads(f["data"].attrs["mimicgen"])
+        assert record["successes"] == 2 and record["attempts"] == 2 + len(m["failed"])
+        assert record["success_rate"] == pytest.approx(2 / record["attempts"])
+        assert set(f["data"].attrs) == set(c["data"].attrs) | {"mimicgen"}
+        for name in m["train"] + m["valid"] + m["failed"]:
+            g, g0 = f["data"][name], c["data"]["demo_0"]
+            assert set(g["obs"]) == set(g0["obs"]) and set(g.attrs) == set(g0.attrs)
+            assert set(g["datagen_info"]) == set(g0["datagen_info"])
+            assert set(g) == set(g0) | {"src_demo_inds", "src_demo_labels", "src_segments"}
+            T = len(g["actions"])
+            labels, inds = g["src_demo_labels"][()], g["src_demo_inds"][()]
+            assert labels.shape == (T, 1) and set(labels[:, 0]) <= set(inds) and set(inds) <= {0, 1}
+            seg = g["src_segments"][()]
+            assert seg[0][0] == 0 and all(a < b for a, b in seg)
+            assert int(g.attrs["success"]) == (name not in m["failed"])
+            d = data.load_demo(f, name)
+            assert d["actions"].shape == (T, 7) and np.abs(d["actions"]).max() <= 1
+
+
+@pytest.mark.slow
+def test_generated_demo_replays_from_its_stored_states(data, generated):
+    import tasks
+    env = tasks.make("coffee")
+    with data.open_dataset(generated[1]) as f:
+        d = data.load_demo(f, data.masks(f)["train"][0])
+    obs = data.reset_to(env, d["states"][0], d["model_file"])
+    np.testing.assert_allclose(obs["object"], d["obs"]["object"][0], atol=1e-6)   # robosuite rounds obs to float32
+    arm, err, success = env.robots[0]._ref_joint_pos_indexes, [], False
+    for t in range(len(d["actions"])):                      # the stored actions from the stored start
+        _, _, _, info = env.step(d["actions"][t])
+        success = success or info["success"]
+        if t + 1 < len(d["actions"]):
+            err.append(np.abs(env.sim.data.qpos[arm] - d["states"][t + 1][1:][arm]).max())
+    # MuJoCo's solver warm start is not part of a stored state: a few um at the first step, which
+    # contacts (the lid, the pod in the holder) can grow; the arm keeps to the demo and it succeeds
+    assert max(err) < 1e-2 and success, (np.round(err[::10], 5), success)
+    for t in range(len(d["actions"])):                      # and each stored state gives its observation back
+        obs = data.reset_to(env, d["states"][t])
+        for k in ("robot0_eef_pos", "robot0_gripper_qpos", "object"):
+            np.testing.assert_allclose(obs[k], d["obs"][k][t], atol=1e-6, err_msg=f"{k} t={t}")
+
+
+@pytest.mark.slow
+def test_generated_file_does_not_depend_on_the_worker_count(data, generated):
+    with data.open_dataset(generated[1]) as a, data.open_dataset(generated[2]) as b:
+        assert data.check_layout(a) == data.check_layout(b)
+        for name in data.check_layout(a):
+            for k in ("actions", "states", "src_demo_labels"):
+                np.testing.assert_array_equal(a["data"][name][k][()], b["data"][name][k][()])
+        assert json.loads(a["data"].attrs["mimicgen"])["attempts"] == json.loads(b["data"].attrs["mimicgen"])["attempts"]
