@@ -289,9 +289,10 @@ class Recorder:
                 "success": self.success, "plan": [[s.name, s.text] for s in env.plan()], **extra}
 
 
-def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
-    """Run the task's scripted expert once from the initial state that `seed` (an int or a
-    list of ints, as numpy's SeedSequence takes) draws. 06_eval.py makes its goals with it too."""
+def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None, operator=None):
+    """Run the task's scripted expert once from the initial state that `seed` (an int or a list
+    of ints, as numpy's SeedSequence takes) draws, driven by `operator(expert, rng)` if given
+    (teleop.py). 06_eval.py makes its goals with it too."""
     Env, Expert = tasks.get(task)
     if env is None:
         env = Env(use_camera_obs=images, camera_size=camera_size)
@@ -299,6 +300,7 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None):
     env.rng = np.random.default_rng([*seed, 0])     # the env's reset draws (objects, joints)
     rec = Recorder(env, env.reset(), images)
     expert = Expert(env, np.random.default_rng([*seed, 1]), noise=noise)
+    expert = operator(expert, np.random.default_rng([*seed, 3])) if operator else expert
     for t in range(env.horizon):
         a = expert.act()
         if a is None or rec.step(a):

@@ -323,7 +323,7 @@ class Args:
     task: str = "coffee"
     """task name (docs/names.md)"""
     source: str = ""
-    """robomimic-layout file of source demos (default data/<task>_source.hdf5)"""
+    """robomimic-layout file of source demos (default data/<task>_source.hdf5, made by teleop.py if missing)"""
     n: cli.Count = 100
     """successful demos to generate"""
     workers: cli.Count = 1
@@ -375,6 +375,9 @@ def generate(args, exist_ok=False):
     if task not in SUBTASKS:
         raise data.UserError(f"task {task!r} has no MimicGen task spec; choose one of: {', '.join(SUBTASKS)}.")
     source = args.source or os.path.join("data", f"{task}_source.hdf5")
+    if not args.source and not os.path.exists(source):      # the default source: 10 demos of teleop.py's operator
+        importlib.import_module("teleop").collect_sources(
+            importlib.import_module("teleop").Args(task=task, workers=args.workers, out=source), exist_ok=True)
     names = [s["name"] for s in load_sources(source, task)]        # a bad source fails here, not in a worker
     out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
     opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",

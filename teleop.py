@@ -1,0 +1,148 @@
+"""A teleoperator model: the scripted expert driven the way a person drives a SpaceMouse.
+
+MimicGen's source demos (about 10 per task) come from one person teleoperating with a
+SpaceMouse (Mandlekar et al. 2023). Our source demos come from this model of such a person,
+wrapped around each task's scripted expert (tasks/): the expert decides *where* to go, the
+model decides *how* a person gets there. Its parameters are in one place, `OPERATOR`, set from
+what is known about human teleoperation (docs/mimicgen.md, "The teleoperator model") before
+any measurement was made with its data, and never tuned on one:
+
+- a reaction delay: a person acts on what they saw about 0.2 s ago (a simple visual
+  reaction time), so commands lag the scene by 4 steps at 20 Hz; approaching a target they
+  overshoot and come back (the corrections);
+- a speed per segment: how far the puck is pushed is not the same from one motion to the
+  next (a fraction of full deflection, drawn per segment);
+- pauses: at a change of motion (reach -> descend, close the gripper, ...) a person often
+  stops for a moment to look, 0.2-1 s;
+- hand drift: the hand's error is slow and smooth, not white noise: an Ornstein-Uhlenbeck
+  drift with a 0.5 s time constant on the six arm dimensions, which the feedback corrects.
+
+Run
+  python teleop.py --task coffee --n 10   # -> data/coffee_source.hdf5, MimicGen's source demos
+
+Imports 01_data.py and tasks/; imported by mimicgen.py (`generate` makes its default source
+file with it).
+"""
+import importlib
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+import cli
+
+SOURCE_TAG = 3571        # keeps source-demo draws apart from collection's, generation's and evaluation's
+
+
+@dataclass(frozen=True)
+class Operator:
+    """A person at a SpaceMouse, in control steps of 50 ms (20 Hz)."""
+    reaction_steps: int = 4             # 0.2 s: a stop comes up to this late ...
+    late_prob: float = 0.5              # ... at this share of the changes of motion
+    lag_steps: float = 2.0              # the hand smooths commands over ~0.1 s (first-order lag)
+    speed: tuple = (0.7, 1.0)           # fraction of full deflection, drawn per segment
+    pause_prob: float = 0.25            # a pause at a change of motion ...
+    pause_steps: tuple = (4, 12)        # ... of 0.2 to 0.6 s
+    drift_std: float = 0.2              # hand drift, std relative to the command's size ...
+    drift_tau_steps: float = 10.0       # ... correlated over 0.5 s
+
+
+OPERATOR = Operator()
+
+
+class Teleoperator:
+    """Wraps a task's scripted expert (made with noise 0): the expert's action is what the
+    person means to do given the scene now; the robot gets it smoothed by the hand's lag,
+    scaled by the segment's speed, with drift; at a change of motion the person may stop late
+    (the last motion goes on for a reaction time) and then pause."""
+
+    def __init__(self, expert, rng, op=OPERATOR):
+        self.expert, self.rng, self.op = expert, rng, op
+        self.out = np.concatenate([np.zeros(6), [-1.0]])       # at rest, gripper open
+        self.drift = np.zeros(6)
+        self.segment, self.scale, self.late, self.pause = None, 1.0, 0, 0
+        self.held = None
+
+    def act(self):
+        if self.late > 0:                                       # stopping late: the last motion goes on
+            self.late -= 1
+            return self.out.copy()
+        if self.pause > 0:                                      # a pause: the arm is held still
+            self.pause -= 1
+            self.out[:6] = 0
+            return self.out.copy()
+        a = self.held if self.held is not None else self.expert.act()
+        self.held = None
+        if a is None:
+            return None
+        a = np.array(a, float)
+        segment = (self.expert.phase, np.sign(a[6]))           # a new motion, or the gripper changes
+        if segment != self.segment:
+            first = self.segment is None
+            self.segment, self.scale = segment, self.rng.uniform(*self.op.speed)
+            if not first and self.rng.random() < self.op.late_prob:
+                self.late = int(self.rng.integers(1, self.op.reaction_steps + 1))
+            if not first and self.rng.random() < self.op.pause_prob:
+                self.pause = int(self.rng.integers(self.op.pause_steps[0], self.op.pause_steps[1] + 1))
+            if self.late or self.pause:
+                self.held = a                                   # the new motion starts after them
+                return self.act()
+        k = 1.0 / self.op.drift_tau_steps                       # Ornstein-Uhlenbeck: x += -k x + sqrt(2k) std N(0, 1)
+        self.drift += -k * self.drift + np.sqrt(2 * k) * self.op.drift_std * self.rng.standard_normal(6)
+        a[:3] *= self.scale
+        # signal-dependent: the error grows with how hard the puck is pushed, and fades near a target
+        a[:6] += self.drift * np.repeat([np.linalg.norm(a[:3]), np.linalg.norm(a[3:6])], 3)
+        alpha = 1 - np.exp(-1.0 / self.op.lag_steps) if self.op.lag_steps else 1.0
+        self.out[:6] += alpha * (np.clip(a[:6], -1, 1) - self.out[:6])   # first-order lag
+        self.out[6] = a[6]
+        return self.out.copy()
+
+
+def teleoperated(expert, rng):
+    """01's run_episode hook: the expert, driven by the teleoperator model."""
+    return Teleoperator(expert, rng)
+
+
+def _worker(job):
+    task, seed, images, camera_size = job
+    data = importlib.import_module("01_data")
+    ep, data._WORKER["env"] = data.run_episode(task, seed, images, camera_size, noise=0.0, env=data._WORKER.get("env"),
+                                               operator=teleoperated)
+    return ep
+
+
+@dataclass
+class Args:
+    """Source demos from the teleoperator model, in MimicGen's layout (with datagen_info)."""
+    task: str = "coffee"
+    """task name (docs/names.md)"""
+    n: cli.Count = 10
+    """successful demos (MimicGen's source datasets hold about 10)"""
+    workers: cli.Count = 1
+    """worker processes"""
+    seed: cli.Natural = 0
+    """episode i uses seed (seed, i, SOURCE_TAG)"""
+    images: bool = False
+    """also store 84x84 agentview and eye-in-hand frames"""
+    camera_size: cli.Count = 84
+    """image side in pixels"""
+    valid_frac: cli.NonNegative = 0.0
+    """fraction in mask/valid (none: every source demo is a source)"""
+    out: str = ""
+    """output path; default data/<task>_source.hdf5"""
+    overwrite: bool = False
+    """replace an existing file"""
+
+
+def collect_sources(args, exist_ok=False):
+    data, tasks = importlib.import_module("01_data"), importlib.import_module("tasks")
+    task = tasks.resolve(args.task)
+    Env, _ = tasks.get(task)
+    out = args.out or os.path.join("data", f"{task}_source.hdf5")
+    eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size), args.n,
+                        args.workers, desc=f"teleoperate {task}")
+    return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok)
+
+
+if __name__ == "__main__":
+    cli.run(collect_sources, {"teleop": Args}, default="teleop")
