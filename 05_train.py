@@ -42,6 +42,7 @@ from tqdm import tqdm
 
 import artifacts
 import cli
+import mimicgen
 import tasks
 import vip
 
@@ -68,7 +69,9 @@ class Args:
     steps: cli.Count = 100_000
     """gradient steps"""
     demos: cli.Count = 1000
-    """demos to collect when the dataset is missing (Sec. V-A: MimicGen's 1000)"""
+    """demos to make when the dataset is missing (Sec. V-A: MimicGen's 1000)"""
+    demos_from: str = "generated"
+    """how a missing dataset is made: generated (MimicGen from teleop.py's 10 source demos, as the paper's) | scripted"""
     batch: cli.Count = 100
     """windows per step, state observations (robomimic)"""
     image_batch: cli.Count = 16
@@ -78,7 +81,7 @@ class Args:
     train_latent: str = "posterior"
     """the l_t the policy reads in training: posterior (its gradient reaching q, docs/models.md) | detached | prior (a sample)"""
     dataset: str = ""
-    """dataset path (default data/<task>[_image].hdf5, data/<task>[_image]_paper.hdf5 at the paper scale)"""
+    """dataset path (default data/<task>[_image][_paper][_scripted].hdf5)"""
     run: str = ""
     """run folder (default runs/<task>/<obs>/<scale>/<policy>[-<hash of a non-default configuration>])"""
     resume: bool = False
@@ -125,6 +128,8 @@ def resolve(args):
     """Names made canonical (paper spellings, MimicGen env names), once, where a user gives them."""
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
+    if args.demos_from not in ("generated", "scripted"):
+        raise UserError(f"unknown --demos-from {args.demos_from!r}; choose generated or scripted.")
     if args.train_latent not in TRAIN_LATENTS:
         raise UserError(f"unknown --train-latent {args.train_latent!r}; choose one of: {', '.join(TRAIN_LATENTS)}.")
     return dataclasses.replace(args, task=tasks.resolve(args.task), policy=subgoals.canonical(args.policy))
@@ -138,7 +143,8 @@ def with_paths(args):
                        ("steps",))
     mine = cli.outcome(args, ("steps",))
     variant = "" if mine == base else "-" + cli.digest(mine)
-    name = f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
+    name = (f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
+            f"{'' if args.demos_from == 'generated' else '_scripted'}")
     return dataclasses.replace(args, dataset=args.dataset or os.path.join("data", f"{name}.hdf5"),
                                run=args.run or os.path.join("runs", args.task, args.obs, args.scale, args.policy + variant))
 
@@ -151,9 +157,10 @@ class TrainingError(UserError):
 def prepare(args):
     """Collect the dataset if missing, label it if stale (progress bars); returns its env_args."""
     if not os.path.exists(args.dataset):
-        print(f"{args.dataset} is missing: collecting {args.demos} demos")
-        data.collect(data.Args(task=args.task, n=args.demos, images=args.obs == "image",
-                               workers=args.workers, seed=args.seed, out=args.dataset), exist_ok=True)
+        print(f"{args.dataset} is missing: {'generating' if args.demos_from == 'generated' else 'collecting'} {args.demos} demos")
+        make, Make = (mimicgen.generate, mimicgen.Args) if args.demos_from == "generated" else (data.collect, data.Args)
+        make(Make(task=args.task, n=args.demos, images=args.obs == "image", workers=args.workers, seed=args.seed,
+                  out=args.dataset), exist_ok=True)
     with data.open_dataset(args.dataset) as f:
         env_args = data.env_args(f)
         name = env_args.get("task") or env_args["env_name"]

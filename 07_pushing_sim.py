@@ -38,6 +38,7 @@ import numpy as np
 
 import artifacts
 import cli
+import mimicgen
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -59,6 +60,8 @@ class Args:
     """comma-separated policies, or all (the ten of Table II)"""
     demos: cli.Count = 20
     """demonstrations per task (Sec. V-F: 20)"""
+    demos_from: str = "generated"
+    """how they are made: generated (MimicGen from teleop.py's 10 source demos) | scripted"""
     trials: cli.Count = 20
     """test trials per policy and task (Sec. V-F: 20)"""
     steps: cli.Natural = 0
@@ -111,6 +114,8 @@ def resolve(args):
         if t not in TASKS:
             raise UserError(f"{t} is not a pushing task; the study runs {' and '.join(TASKS)} (06_eval.py runs the others).")
     policies = subgoals.POLICIES if args.policies == "all" else [subgoals.canonical(p) for p in args.policies.split(",")]
+    if args.demos_from not in ("generated", "scripted"):
+        raise UserError(f"unknown --demos-from {args.demos_from!r}; choose generated or scripted.")
     if args.demos < 2 or args.trials < 1:
         raise UserError(f"--demos must be >= 2 and --trials >= 1 (got {args.demos}, {args.trials}).")
     return dataclasses.replace(args, tasks=",".join(task_list), policies=",".join(policies),
@@ -130,8 +135,9 @@ def dataset(args, task, obs):
     no validation split."""
     path = os.path.join(args.data, f"{task}{'_image' if obs == 'image' else ''}.hdf5")
     if not os.path.exists(path):
-        data.collect(data.Args(task=task, n=args.demos, images=obs == "image", workers=args.workers,
-                               seed=args.seed, valid_frac=0.0, out=path), exist_ok=True)
+        make, Make = (mimicgen.generate, mimicgen.Args) if args.demos_from == "generated" else (data.collect, data.Args)
+        make(Make(task=task, n=args.demos, images=obs == "image", workers=args.workers, seed=args.seed,
+                  valid_frac=0.0, out=path), exist_ok=True)
     with data.open_dataset(path) as f:
         n = len(data.masks(f)["train"])
     if n != args.demos:

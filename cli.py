@@ -78,8 +78,8 @@ def from_dict(cls, d):
 def outcome(args, drop=()):
     """The fields of a (nested) configuration that can change a result, flattened to dotted
     names: everything but paths, resumption, logging, workers, device and testing aids, and
-    the demos to collect (the dataset's content hash, kept beside, stands for the data)."""
-    skip = {"dataset", "demos", "run", "resume", "ckpt_every", "log_every", "workers", "device", "kill_at",
+    the demos to make and how (the dataset's content hash, kept beside, stands for the data)."""
+    skip = {"dataset", "demos", "demos_from", "run", "resume", "ckpt_every", "log_every", "workers", "device", "kill_at",
             "results", "video", "overwrite", *drop}
     out = {}
     for k, v in dataclasses.asdict(args).items():
