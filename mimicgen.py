@@ -180,6 +180,11 @@ SUBTASKS = {
     "push1": spec(("box", "contact", (0, 0)), ("goal", None, (0, 0))),
     "push2": spec(("box", "contact", (0, 0)), ("obstacle", "around", (0, 0)), ("goal", None, (0, 0))),
 }
+# Source selection per task: MimicGen's configs choose at random for these seven. The pushing
+# tasks pick among the 3 sources whose box started nearest (MimicGen's choice for Square and
+# Stack, where the object's pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at
+# random, and 1-3 with the push carried in the box's frame (docs/mimicgen.md).
+SELECTION = {"push1": "nearest", "push2": "nearest"}
 
 
 def body_pose(env, body):
@@ -334,8 +339,9 @@ class Args:
     """action noise on the arm dimensions (MimicGen's action_noise)"""
     interpolation_steps: cli.Natural = 5
     """poses bridging one segment to the next (MimicGen's num_interpolation_steps)"""
-    selection: Literal["random", "nearest"] = "random"
-    """source selection: random (MimicGen's default) or nearest reference-object pose (nn_k 3)"""
+    selection: Literal["task", "random", "nearest"] = "task"
+    """source selection: the task's (SELECTION; random for MimicGen's seven, as its configs), random, or
+    among the 3 nearest reference-object poses"""
     per_subtask: bool = False
     """select a source per subtask (MimicGen's select_src_per_subtask; default: one per episode)"""
     images: bool = False
@@ -382,6 +388,7 @@ def generate(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
     opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",
                                           "camera_size")}
+    opts["selection"] = SELECTION.get(task, "random") if args.selection == "task" else args.selection
     tally = {"attempts": 0, "successes": 0}
     eps = data.attempts(_worker, lambda i: (task, source, [args.seed, i, GEN_TAG], opts), args.n, args.workers,
                         args.max_attempts or 10 * args.n + 20, keep_failures=True, desc=f"generate {task}", tally=tally)
