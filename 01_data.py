@@ -336,8 +336,8 @@ def attempts(worker, job, n, workers=1, max_attempts=None, keep_failures=False, 
                     break
                 finished += 1
                 kept += bool(ep["success"])
+                bar.set_postfix(episodes=finished, success_rate=f"{kept / finished:.2f}", refresh=False)
                 bar.update(bool(ep["success"]))
-                bar.set_postfix(episodes=finished, success_rate=f"{kept / finished:.2f}")
                 if tally is not None:
                     tally.update(attempts=finished, successes=kept)
                 if ep["success"] or keep_failures:

@@ -22,15 +22,14 @@ Sections
   6. Sweep, Table I (Markdown + heat-map PNG, average rows), fluctuation summary; videos (videos.py)
 
 Run
-  python 06_eval.py --policy pds-l1      # the main command: collect, label, train, evaluate
-  -> pds-l1  coffee  state  success 0.85 +- 0.04  (3 seeds x 20 rollouts; ...)   8 min on 2 cores, fresh clone
+  python 06_eval.py --policy pds-l1      # the main command: generate the data, label, train, evaluate
+  -> pds-l1  coffee  state  success 0.23 +- 0.08  (3 seeds x 20 rollouts; ...)   13.5 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
   python 06_eval.py table                # results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py (and videos.py for --video); imported by
-07_pushing_sim.py.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py (videos.py for --video); imported by 07.
 """
 import contextlib
 import dataclasses
@@ -49,6 +48,7 @@ from tqdm import tqdm
 
 import artifacts
 import cli
+import mimicgen
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -342,7 +342,7 @@ def evaluate(args):
                         "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
                         "key": key, "outcome": outcome, "commit": artifacts.commit(), "args": dataclasses.asdict(args),
                         "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
-                        "expert_success": expert_success(mine), "eta": args.eta,
+                        "expert_success": expert_success(mine), "eta": args.eta, "data": mimicgen.kind(targs.dataset),
                         "wall_s": round(time.time() - t0, 1), "rollouts": compact(mine)})
                     t0 = time.time()
     mean, std, _ = summarise(records)
@@ -388,7 +388,8 @@ def table(args):
         row = (c["task"], c["obs"], c["scale"], cli.digest(outcome, 6))
         groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
         # the settings but the task's own (its name, its dataset): rows that average together
-        settings[row] = {k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")}
+        settings[row] = {**{k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")},
+                         "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
         protocol[row] = cli.digest(settings[row], 6)
     tags = variant_tags(settings)
     name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
@@ -479,8 +480,7 @@ def heatmap(grid, cols, rows, path):
 
 
 def write_videos(args, ckpt):   # --video N: N rollout videos, drawn by videos.py
-    import videos
-    return videos.write(args, ckpt, sys.modules[__name__])
+    return importlib.import_module("videos").write(args, ckpt, sys.modules[__name__])
 
 
 def scaled(cls, argv):

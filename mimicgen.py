@@ -226,6 +226,15 @@ def datagen_by_replay(env, demo):
     return out
 
 
+def kind(path):
+    """How a dataset was made: generated (here), scripted (01's collect), or external (another's file)."""
+    data = _data()
+    with data.open_dataset(path) as f:
+        if "mimicgen" in f["data"].attrs:
+            return "generated"
+        return "scripted" if data.env_args(f).get("suite_version") == data.SUITE_VERSION else "external"
+
+
 def read_tree(group):
     return {k: read_tree(v) if hasattr(v, "keys") else v[()] for k, v in group.items()}
 
