@@ -77,7 +77,7 @@ class CoffeePreparation(DrawerQueries, Coffee):
             Step("place the mug on the coffee machine base",
                  lambda e: e.mug_on_base() and not e.grasped("mug"), "place_mug"),
             Step("open the lid of the coffee machine", lambda e: e.hinge_angle() > np.pi / 2, "open_lid"),
-            Step("open the drawer", lambda e: e.slide() < -0.15, "open_drawer"),
+            Step("open the drawer", lambda e: e.opened(0.15), "open_drawer"),
             Step("grasp the coffee pod", lambda e: e.grasped("pod"), "grasp_pod"),
             Step("insert the pod into the pod holder", lambda e: e.pod_inserted(), "insert_pod"),
             Step("close the lid of the coffee machine", lambda e: e._check_success(), "close_lid"),

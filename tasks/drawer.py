@@ -85,6 +85,13 @@ class DrawerQueries:
     def drawer_bottom_geoms(self):
         return {self.sim.model.geom_name2id(f"{self.cabinet_name}_bottom")}
 
+    def opened(self, distance):
+        """The plan's "open the drawer" step: open by `distance` and let go. The hand leaving the
+        handle ends the step (not the slide crossing a mark mid-pull), so MimicGen's subtask that
+        ends there holds the whole pull and the next one starts with the drawer at rest."""
+        cabinet = self.geom_ids(self.cabinet_name)
+        return self.slide() < -distance and not any(self.touching(f, cabinet) for f in self.finger_geoms)
+
 
 def open_drawer(expert, R, distance):
     """Grasp the handle from the top, pull it `distance` along the opening direction, let go."""

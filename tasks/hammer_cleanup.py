@@ -66,7 +66,7 @@ class HammerCleanup(DrawerQueries, TableTask):
 
     def plan(self):
         return [
-            Step("open the drawer", lambda e: e.slide() < -0.1, "open"),
+            Step("open the drawer", lambda e: e.opened(0.1), "open"),
             Step("grasp the hammer by its handle", lambda e: e.grasped("hammer"), "grasp"),
             Step("put the hammer in the drawer",
                  lambda e: e.hammer_on_drawer_bottom() and not e.grasped("hammer"), "place"),

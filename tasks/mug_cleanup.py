@@ -61,7 +61,7 @@ class MugCleanup(DrawerQueries, TableTask):
 
     def plan(self):
         return [
-            Step("open the drawer", lambda e: e.slide() < -0.12, "open"),
+            Step("open the drawer", lambda e: e.opened(0.12), "open"),
             Step("grasp the mug", lambda e: e.grasped("mug"), "grasp"),
             Step("put the mug in the drawer", lambda e: e.mug_in_drawer() and not e.grasped("mug"), "place"),
             Step("close the drawer", lambda e: e._check_success(), "close"),
