@@ -246,6 +246,10 @@ def load_sources(path, task, env=None):
     need = {"eef_pose", "target_pose", "gripper_action", "object_poses", "subtask_term_signals"}
     out = []
     with data.open_dataset(path) as f:
+        a = data.env_args(f)
+        if tasks.resolve(a.get("task") or a["env_name"]) != task:
+            raise data.UserError(f"{path} holds {a.get('task') or a['env_name']} demos, not {task}; pass the source "
+                                 f"file of {task} (or --task to match).")
         for name in data.check_layout(f, path):
             g = f["data"][name]
             if not int(g.attrs.get("success", 1)):

@@ -255,3 +255,10 @@ def test_generated_file_does_not_depend_on_the_worker_count(data, generated):
             for k in ("actions", "states", "src_demo_labels"):
                 np.testing.assert_array_equal(a["data"][name][k][()], b["data"][name][k][()])
         assert json.loads(a["data"].attrs["mimicgen"])["attempts"] == json.loads(b["data"].attrs["mimicgen"])["attempts"]
+
+
+def test_a_source_file_of_another_task_is_refused_in_one_sentence(data, coffee_file):
+    with pytest.raises(data.UserError, match="holds coffee demos, not threading"):
+        mimicgen.load_sources(coffee_file[0], "threading")
+    with pytest.raises(data.UserError, match="no dataset at"):
+        mimicgen.generate(mimicgen.Args(task="coffee", source="/nonexistent/source.hdf5", n=1))
