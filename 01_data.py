@@ -245,9 +245,10 @@ def load_demo(f, name, keys=None):
 
 
 def load_demos(path, keys=None, split="train"):
-    """{name: demo dict} for a split ('train', 'valid', 'all')."""
+    """{name: demo dict} for a split ('train', 'valid', 'all': every demo but those in mask/failed)."""
     with open_dataset(path) as f:
-        names = check_layout(f, path) if split == "all" else masks(f)[split]
+        failed = set(masks(f).get("failed", []))
+        names = [n for n in check_layout(f, path) if n not in failed] if split == "all" else masks(f)[split]
         return {n: load_demo(f, n, keys) for n in names}
 
 
@@ -279,20 +280,17 @@ class Recorder:
 
     def episode(self, **extra):
         rec, env, T = self.rec, self.env, len(self.rec["actions"])
-        stack = lambda rows: {k: stack([r[k] for r in rows]) if isinstance(rows[0][k], dict) else np.stack([r[k] for r in rows])
-                              for k in rows[0]}
         return {"obs": {k: np.stack(rec[k]) for k in self.keep},
                 "actions": np.array(rec["actions"], np.float32).reshape(T, 7), "states": np.array(rec["states"]),
                 "rewards": np.array(rec["rewards"], np.float32), "dones": np.eye(1, T, T - 1, dtype=np.int64)[0],
                 "signals": {k: np.array([r[k] for r in rec["signals"]], np.int64) for k in env.plan_signals()},
-                "datagen": stack(rec["datagen"]) if T else {}, "model_file": env.sim.model.get_xml(),
+                "datagen": mimicgen.stack(rec["datagen"]) if T else {}, "model_file": env.sim.model.get_xml(),
                 "success": self.success, "plan": [[s.name, s.text] for s in env.plan()], **extra}
 
 
 def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None, operator=None):
-    """Run the task's scripted expert once from the initial state that `seed` (an int or a list
-    of ints, as numpy's SeedSequence takes) draws, driven by `operator(expert, rng)` if given
-    (teleop.py). 06_eval.py makes its goals with it too."""
+    """Run the task's scripted expert (driven by `operator(expert, rng)` if given: teleop.py) once from
+    the initial state that `seed` (an int or a list of ints) draws. 06_eval.py makes its goals with it too."""
     Env, Expert = tasks.get(task)
     if env is None:
         env = Env(use_camera_obs=images, camera_size=camera_size)

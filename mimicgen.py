@@ -207,6 +207,12 @@ def datagen_info(env, action):
             "target_pose": target_pose(T, action), "gripper_action": np.asarray(action[6:7], np.float64)}
 
 
+def stack(rows):
+    """Per-step datagen_info dicts -> one dict of (T, ...) arrays, nested as the rows are."""
+    return {k: stack([r[k] for r in rows]) if isinstance(rows[0][k], dict) else np.stack([r[k] for r in rows])
+            for k in rows[0]}
+
+
 def _data():
     return importlib.import_module("01_data")
 
@@ -214,16 +220,14 @@ def _data():
 def datagen_by_replay(env, demo):
     """datagen_info for a stored demo that lacks it (a user's own teleoperated file): reset to
     each stored state and read the poses there; the term signals too if the file has none."""
-    _data().reset_to(env, demo["states"][0], demo["model_file"] or None)
+    data = _data()
+    data.reset_to(env, demo["states"][0], demo["model_file"] or None)
     rows, sig = [], []
     for s, a in zip(demo["states"], demo["actions"]):
-        _data().reset_to(env, s)
+        data.reset_to(env, s)
         rows.append(datagen_info(env, a))
         sig.append(env.plan_signals())
-    out = {k: np.stack([r[k] for r in rows]) for k in ("eef_pose", "target_pose", "gripper_action")}
-    out["object_poses"] = {k: np.stack([r["object_poses"][k] for r in rows]) for k in rows[0]["object_poses"]}
-    out["subtask_term_signals"] = demo["signals"] or {k: np.array([r[k] for r in sig]) for k in sig[0]}
-    return out
+    return {**stack(rows), "subtask_term_signals": demo["signals"] or stack(sig)}
 
 
 def kind(path):

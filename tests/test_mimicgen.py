@@ -209,6 +209,7 @@ def test_generated_file_keeps_the_layout_and_records_provenance(data, generated,
         assert record["successes"] == 2 and record["attempts"] == 2 + len(m["failed"])
         assert record["success_rate"] == pytest.approx(2 / record["attempts"])
         assert set(f["data"].attrs) == set(c["data"].attrs) | {"mimicgen"}
+        assert set(data.load_demos(path, [], "all")) == set(m["train"] + m["valid"])   # failures never load
         for name in m["train"] + m["valid"] + m["failed"]:
             g, g0 = f["data"][name], c["data"]["demo_0"]
             assert set(g["obs"]) == set(g0["obs"]) and set(g.attrs) == set(g0.attrs)
