@@ -141,7 +141,18 @@ def collect_sources(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{task}_source.hdf5")
     eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size), args.n,
                         args.workers, desc=f"teleoperate {task}")
-    return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok)
+
+    def some(eps):      # no file at all rather than an empty one
+        count = 0
+        for ep in eps:
+            count += 1
+            yield ep
+        if not count:
+            raise data.UserError(f"the teleoperator model finished none of its {task} attempts within the task's "
+                                 f"{Env.horizon_default}-step horizon; give source demos with --source FILE "
+                                 f"(e.g. `python 01_data.py collect --task {task} --n 10 --out FILE`).")
+
+    return data.write_new(out, some(eps), Env.env_args_static(args.images, args.camera_size), args, exist_ok)
 
 
 if __name__ == "__main__":

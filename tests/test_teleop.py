@@ -86,3 +86,12 @@ def test_a_teleoperated_source_demo_succeeds_and_is_slower_than_the_expert(data)
     assert ep["success"] and ref["success"]
     assert len(ep["actions"]) > len(ref["actions"])
     assert "eef_pose" in ep["datagen"]
+
+
+def test_no_source_file_is_written_when_the_operator_finishes_nothing(data, tmp_path, monkeypatch):
+    import pytest
+    monkeypatch.setattr(teleop, "_worker", lambda job: {"success": False})
+    out = str(tmp_path / "src.hdf5")
+    with pytest.raises(data.UserError, match="finished none of its coffee attempts"):
+        teleop.collect_sources(teleop.Args(task="coffee", n=1, out=out))
+    assert not (tmp_path / "src.hdf5").exists() and not (tmp_path / "src.hdf5.partial").exists()
