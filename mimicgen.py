@@ -345,7 +345,7 @@ class Args:
     task: str = "coffee"
     """task name (docs/names.md)"""
     source: str = ""
-    """robomimic-layout file of source demos (default data/<task>_source.hdf5, made by teleop.py if missing)"""
+    """robomimic-layout file of source demos (default <task>_source.hdf5 beside --out, made by teleop.py if missing)"""
     n: cli.Count = 100
     """successful demos to generate"""
     workers: cli.Count = 1
@@ -397,12 +397,12 @@ def generate(args, exist_ok=False):
     Env, _ = tasks.get(task)
     if task not in SUBTASKS:
         raise data.UserError(f"task {task!r} has no MimicGen task spec; choose one of: {', '.join(SUBTASKS)}.")
-    source = args.source or os.path.join("data", f"{task}_source.hdf5")
+    out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
+    source = args.source or os.path.join(os.path.dirname(out), f"{task}_source.hdf5")    # beside the output
     if not args.source and not os.path.exists(source):      # the default source: 10 demos of teleop.py's operator
         importlib.import_module("teleop").collect_sources(
             importlib.import_module("teleop").Args(task=task, workers=args.workers, out=source), exist_ok=True)
     names = [s["name"] for s in load_sources(source, task)]        # a bad source fails here, not in a worker
-    out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
     opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",
                                           "camera_size")}
     opts["selection"] = SELECTION.get(task, "random") if args.selection == "task" else args.selection

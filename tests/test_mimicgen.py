@@ -263,3 +263,25 @@ def test_a_source_file_of_another_task_is_refused_in_one_sentence(data, coffee_f
         mimicgen.load_sources(coffee_file[0], "threading")
     with pytest.raises(data.UserError, match="no dataset at"):
         mimicgen.generate(mimicgen.Args(task="coffee", source="/nonexistent/source.hdf5", n=1))
+
+
+def test_training_generates_a_missing_dataset_by_default(tmp_path, monkeypatch):
+    import importlib
+    training = importlib.import_module("05_train")
+    made = []
+
+    class Made(Exception):
+        pass
+
+    fake = lambda kind: lambda a, exist_ok=False: made.append((kind, a.task, a.n, a.out))
+    monkeypatch.setattr(mimicgen, "generate", fake("generated"))
+    monkeypatch.setattr(training.data, "collect", fake("scripted"))
+    monkeypatch.setattr(training.data, "open_dataset", lambda p: (_ for _ in ()).throw(Made()))
+    monkeypatch.chdir(tmp_path)                                     # no data/ here: both must be made
+    for how in ("generated", "scripted"):
+        args = training.with_paths(training.resolve(training.at_scale("course", demos_from=how)))
+        with pytest.raises(Made):
+            training.prepare(args)
+    assert made == [("generated", "coffee", 100, "data/coffee.hdf5"), ("scripted", "coffee", 100, "data/coffee_scripted.hdf5")]
+    with pytest.raises(training.UserError, match="unknown --demos-from"):
+        training.resolve(training.at_scale("course", demos_from="human"))

@@ -17,7 +17,8 @@ subgoals = importlib.import_module("02_subgoals")
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("pushing")
     args = pushing.Args(tasks="push1", policies="goal,pds-l1", demos=2, trials=2, steps=6, workers=2,
-                   data=str(root / "data"), runs=str(root / "runs"), results=str(root / "results"))
+                        demos_from="scripted",   # generation itself: tests/test_mimicgen.py; the dispatch: below
+                        data=str(root / "data"), runs=str(root / "runs"), results=str(root / "results"))
     text = pushing.main(args)
     return args, text
 
@@ -124,3 +125,22 @@ def test_table_columns_from_hand_written_records(tmp_path):
     assert "| PDS-l1 | - | 2/3 | 13/20 | 8/20 |" in text
     assert "| *scripted expert (gives the goals; its runs)* | 3/3 | 3/4 | - | - |" in text
     assert "Time-I" not in text
+
+
+def test_missing_demos_are_generated_by_default_and_collected_on_request(tmp_path, monkeypatch):
+    import mimicgen
+    made = []
+    fake = lambda kind: lambda a, exist_ok=False: made.append((kind, a.task, a.n, a.valid_frac, a.out)) or a.out
+    monkeypatch.setattr(mimicgen, "generate", fake("generated"))
+    monkeypatch.setattr(pushing.data, "collect", fake("scripted"))
+    class Made(Exception):
+        pass
+
+    monkeypatch.setattr(pushing.data, "open_dataset", lambda p: (_ for _ in ()).throw(Made()))
+    args = pushing.resolve(pushing.Args(tasks="push1", demos=20, data=str(tmp_path)))
+    for how in ("generated", "scripted"):
+        with pytest.raises(Made):                                   # stops once the file would be read
+            pushing.dataset(dataclasses.replace(args, demos_from=how), "push1", "state")
+    assert made == [(how, "push1", 20, 0.0, str(tmp_path / "push1.hdf5")) for how in ("generated", "scripted")]
+    with pytest.raises(pushing.UserError, match="unknown --demos-from"):
+        pushing.resolve(dataclasses.replace(args, demos_from="human"))
