@@ -455,7 +455,8 @@ def plot_timeline(dataset, demo=0):
     """One demo's subgoal frames per definition (a dual's two in two colours), with thumbnails."""
     plt = artifacts.pyplot()
     with data.open_dataset(dataset) as f:
-        names = [n for n in data.check_layout(f) if n not in set(data.masks(f).get("failed", []))]   # labelled ones
+        failed = set(data.masks(f).get("failed", []))
+        names = [n for n in data.check_layout(f) if n not in failed]   # the labelled ones
         if demo >= len(names):
             raise data.UserError(f"{dataset} has no demo {demo} (it has {len(names)}).")
         name, has_images = names[demo], "agentview_image" in f["data"][names[demo]]["obs"]
