@@ -158,9 +158,8 @@ def prepare(args):
     """Collect the dataset if missing, label it if stale (progress bars); returns its env_args."""
     if not os.path.exists(args.dataset):
         print(f"{args.dataset} is missing: {'generating' if args.demos_from == 'generated' else 'collecting'} {args.demos} demos")
-        make, Make = (mimicgen.generate, mimicgen.Args) if args.demos_from == "generated" else (data.collect, data.Args)
-        make(Make(task=args.task, n=args.demos, images=args.obs == "image", workers=args.workers, seed=args.seed,
-                  out=args.dataset), exist_ok=True)
+        mimicgen.make(args.demos_from, task=args.task, n=args.demos, images=args.obs == "image", workers=args.workers,
+                      seed=args.seed, out=args.dataset)
     with data.open_dataset(args.dataset) as f:
         env_args = data.env_args(f)
         name = env_args.get("task") or env_args["env_name"]

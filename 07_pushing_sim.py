@@ -135,9 +135,8 @@ def dataset(args, task, obs):
     no validation split."""
     path = os.path.join(args.data, f"{task}{'_image' if obs == 'image' else ''}.hdf5")
     if not os.path.exists(path):
-        make, Make = (mimicgen.generate, mimicgen.Args) if args.demos_from == "generated" else (data.collect, data.Args)
-        make(Make(task=task, n=args.demos, images=obs == "image", workers=args.workers, seed=args.seed,
-                  valid_frac=0.0, out=path), exist_ok=True)
+        mimicgen.make(args.demos_from, task=task, n=args.demos, images=obs == "image", workers=args.workers,
+                      seed=args.seed, valid_frac=0.0, out=path)
     with data.open_dataset(path) as f:
         n = len(data.masks(f)["train"])
     if n != args.demos:

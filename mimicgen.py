@@ -26,7 +26,7 @@ Sections
 Run
   python 01_data.py generate --task coffee --source data/coffee_source.hdf5 --n 100 --workers 2
 
-Imports numpy and scipy at the top, 01_data.py and tasks/ when it generates; 01_data.py
+Imports numpy, scipy, tasks/ and teleop.py at the top, 01_data.py when it runs; 01_data.py
 imports it (it records datagen_info and runs `generate`).
 """
 import importlib
@@ -39,6 +39,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 import cli
+import tasks
+import teleop
 
 
 # ============================================================================ 1. Poses
@@ -246,7 +248,7 @@ def read_tree(group):
 def load_sources(path, task, env=None):
     """The successful demos of a robomimic-layout file as MimicGen's sources: [{name, T, info}],
     `info` the demo's datagen_info (read, or recomputed by replay where the file lacks it)."""
-    data, tasks = _data(), importlib.import_module("tasks")
+    data = _data()
     need = {"eef_pose", "target_pose", "gripper_action", "object_poses", "subtask_term_signals"}
     out = []
     with data.open_dataset(path) as f:
@@ -383,7 +385,7 @@ def _worker(job):
     task, source, seed, opts = job
     key = (task, opts["images"], opts["camera_size"], source)
     if _WORKER.get("key") != key:
-        env = importlib.import_module("tasks").make(task, use_camera_obs=opts["images"], camera_size=opts["camera_size"])
+        env = tasks.make(task, use_camera_obs=opts["images"], camera_size=opts["camera_size"])
         _WORKER.update(key=key, env=env, sources=load_sources(source, task, env))
     kw = {k: opts[k] for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images")}
     return generate_episode(_WORKER["env"], task, _WORKER["sources"], seed, **kw)
@@ -392,7 +394,7 @@ def _worker(job):
 def generate(args, exist_ok=False):
     """Generate until `n` attempts succeed; failures are kept under mask/failed (MimicGen keeps
     them in a separate file), and data.attrs['mimicgen'] records the success rate and settings."""
-    data, tasks = _data(), importlib.import_module("tasks")
+    data = _data()
     task = tasks.resolve(args.task)
     Env, _ = tasks.get(task)
     if task not in SUBTASKS:
@@ -400,8 +402,7 @@ def generate(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
     source = args.source or os.path.join(os.path.dirname(out), f"{task}_source.hdf5")    # beside the output
     if not args.source and not os.path.exists(source):      # the default source: 10 demos of teleop.py's operator
-        importlib.import_module("teleop").collect_sources(
-            importlib.import_module("teleop").Args(task=task, workers=args.workers, out=source), exist_ok=True)
+        teleop.collect_sources(teleop.Args(task=task, workers=args.workers, out=source), exist_ok=True)
     names = [s["name"] for s in load_sources(source, task)]        # a bad source fails here, not in a worker
     opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",
                                           "camera_size")}
@@ -417,3 +418,9 @@ def generate(args, exist_ok=False):
                                         "source_demos": names, "seed": args.seed, **opts})}
 
     return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok, record)
+
+
+def make(demos_from, **fields):
+    """A missing dataset, made as --demos-from says: generated here, or by 01's scripted `collect`."""
+    run, Make = (generate, Args) if demos_from == "generated" else (_data().collect, _data().Args)
+    return run(Make(**fields), exist_ok=True)
