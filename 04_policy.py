@@ -143,10 +143,11 @@ class Policy(nn.Module):
     """LSTM over [observation features, cond] -> GMM over actions. cond is the planner's
     l_t (subgoal-conditioned) or the goal's features (goal-conditioned baseline)."""
 
-    def __init__(self, obs_dim, cond_dim, cfg, image=False, act_dim=7):
-        """cfg: this chapter's Args (the LSTM is cfg.image_hidden wide for images)."""
+    def __init__(self, obs_dim, cond_dim, cfg, image=False, act_dim=7, wide=None):
+        """cfg: this chapter's Args. The LSTM is cfg.image_hidden wide for image observations (wide,
+        default `image`: also when the frames come in as frozen features, 05's course image mode)."""
         super().__init__()
-        hidden = cfg.image_hidden if image else cfg.hidden
+        hidden = cfg.image_hidden if (image if wide is None else wide) else cfg.hidden
         self.encoder = ObsEncoder(obs_dim, image, cfg.image_feat)
         self.rnn = nn.LSTM(self.encoder.dim + cond_dim, hidden, cfg.layers, batch_first=True)
         self.head = GMMHead(hidden, act_dim, cfg.modes, cfg.min_std)

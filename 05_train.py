@@ -10,6 +10,8 @@ reads [observation, l_t] and scores the demonstrated action, and one optimiser f
 
 with the policy's gradient flowing into the posterior (docs/models.md). The goal baseline has
 no planner; at rollout (06's `Agent`) the latent comes from the prior, re-planned every step.
+Image observations train their encoders jointly (the paper; `--image-encoder joint`); the course
+scale freezes the VIP encoder and trains on its cached per-frame features (docs/models.md).
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
 `planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
@@ -28,7 +30,6 @@ Run
 
 Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eval.py.
 """
-import csv
 import dataclasses
 import importlib
 import os
@@ -62,6 +63,9 @@ class Args:
     """task name (docs/names.md; MimicGen's env names too)"""
     obs: str = "state"
     """state | image"""
+    image_encoder: str = "joint"
+    """image obs: joint (the encoders train with the planner and policy, the paper's) | frozen (the dataset's VIP
+    encoder, frozen, its per-frame features cached: a step costs about a state step; the course scale's)"""
     policy: str = "pds-l1"
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too)"""
     scale: str = "paper"
@@ -109,7 +113,8 @@ class Args:
 # The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
 SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
     "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "planner": {"hidden": (256, 256), "gan_weight": 0.0},
+    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "image_encoder": "frozen",
+               "planner": {"hidden": (256, 256), "gan_weight": 0.0},
                "policy_net": {"hidden": 256, "image_hidden": 400}},
 }
 
@@ -130,9 +135,17 @@ def resolve(args):
         raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
     if args.demos_from not in ("generated", "scripted"):
         raise UserError(f"unknown --demos-from {args.demos_from!r}; choose generated or scripted.")
+    if args.image_encoder not in ("joint", "frozen"):
+        raise UserError(f"unknown --image-encoder {args.image_encoder!r}; choose joint or frozen.")
     if args.train_latent not in TRAIN_LATENTS:
         raise UserError(f"unknown --train-latent {args.train_latent!r}; choose one of: {', '.join(TRAIN_LATENTS)}.")
     return dataclasses.replace(args, task=tasks.resolve(args.task), policy=subgoals.canonical(args.policy))
+
+
+def mode(args):
+    """What the networks see: state vectors; image frames (the encoders trained jointly); or
+    features, both cameras' frames through the frozen VIP encoder (docs/models.md, course image mode)."""
+    return "state" if args.obs == "state" else "image" if args.image_encoder == "joint" else "features"
 
 
 def with_paths(args):
@@ -169,24 +182,29 @@ def prepare(args):
     if n != args.demos:   # not an error (a MimicGen file has its own count), but never silent
         print(f"note: {args.dataset} holds {n} demos; --demos {args.demos} only sizes a new collection")
     defs = subgoals.parts(args.policy)
-    if args.obs == "image" and defs:   # the image planner's encoder starts from the VIP one (Sec. IV-B)
-        defs = defs + list(subgoals.VISUAL)
+    if args.obs == "image" and (defs or mode(args) == "features"):   # trains the VIP encoder: the image
+        defs = defs + list(subgoals.VISUAL)                            # planner's starts from it (Sec. IV-B)
     subgoals.label(args.dataset, args.subgoals, args.device, defs)   # a no-op when up to date
     return env_args
 
 
 # ============================================================================ 3. Training arrays
 def load_arrays(args, split="train", stats=None):
-    """Flat (N, ...) arrays over a split's steps: x (normalised low-dim obs), proprio, frames,
-    actions, sub_rows (N, n_sub) and goal_row (N,), plus the window index."""
-    image = args.obs == "image"
+    """Flat (N, ...) arrays over a split's steps: x (the planner's normalised vector: low-dim obs, or
+    frozen features), proprio, frames, actions, sub_rows (N, n_sub) and goal_row (N,), plus the window index."""
+    image, features = mode(args) == "image", mode(args) == "features"
     keys = data.LOW_DIM_KEYS + (data.IMAGE_KEYS if image else [])
     demos = data.load_demos(args.dataset, keys, split)
     if not demos:
         return None, stats
+    vec = [vip.FEATURES] if features else data.LOW_DIM_KEYS              # what x holds
+    if features:   # DEVIATION (course image mode): both cameras' frames as the frozen VIP encoder's features
+        feats = vip.features(args.dataset, vip.load_weights(vip.weights_path(args.dataset))[0], args.device)
+        for n, d in demos.items():
+            d["obs"][vip.FEATURES] = feats[n]                                # (T, C F)
     labels = subgoals.load_labels(args.dataset, subgoals.parts(args.policy))   # (T, n_sub) per demo
-    stats = stats or data.normalization_stats(demos, data.LOW_DIM_KEYS)
-    x, sub_rows, goal_row = cvae.subgoal_arrays(demos, labels, stats, data.LOW_DIM_KEYS)
+    stats = stats or data.normalization_stats(demos, data.LOW_DIM_KEYS + (vec if features else []))
+    x, sub_rows, goal_row = cvae.subgoal_arrays(demos, labels, stats, vec)
     seq = data.SequenceDataset(demos, gmm_rnn.PROPRIO_KEYS + (data.IMAGE_KEYS if image else []),
                                args.policy_net.seq_len)
     arrays = {"x": x, "sub_rows": sub_rows, "goal_row": goal_row, "actions": seq.arrays["actions"],
@@ -197,11 +215,11 @@ def load_arrays(args, split="train", stats=None):
     return {"arrays": arrays, "seq": seq}, stats
 
 
-def make_batch(d, starts, image, device):
+def make_batch(d, starts, mode_, device):
     """One training batch from window starts: a single fancy-index gather per array.
-    state: s (B, T, D), g (B, T, D), sub (B, T, n_sub, D); image: the same as both cameras'
-    frames (uint8, a camera axis C after T or n_sub), plus the policy's observation."""
-    a = d["arrays"]
+    state (and features): s (B, T, D), g (B, T, D), sub (B, T, n_sub, D); image: the same as both
+    cameras' frames (uint8, a camera axis C after T or n_sub), plus the policy's observation."""
+    a, image = d["arrays"], mode_ == "image"
     rows, mask = d["seq"].rows(starts)                                    # (B, T)
     g_rows, s_rows = a["goal_row"][rows], a["sub_rows"][rows]                # (B, T), (B, T, n_sub)
     # the planner's s_t, g and subgoals: normalised state, or both cameras' frames (B, T, [n_sub,] C, 84, 84, 3)
@@ -212,8 +230,8 @@ def make_batch(d, starts, image, device):
         # VIP tuples (o_0, o_t, o_t+1, g) of agentview frames from each window's first two steps (time-I policy)
         av = a["agentview_image"]
         out["vip"] = np.stack([av[a["first_row"][rows[:, 0]]], av[rows[:, 0]], av[rows[:, 1]], av[g_rows[:, 0]]])
-    else:
-        out["obs"] = out["s"]
+    else:   # features: the policy reads them beside the proprio vector, as it reads its own encoders'
+        out["obs"] = np.concatenate([out["s"], a["proprio"][rows]], -1) if mode_ == "features" else out["s"]
     return to_torch(out, device)
 
 
@@ -230,8 +248,9 @@ def data_dims(d):
 
 
 def build_models(args, dims):
-    """{'planner', 'goal_encoder', 'policy', 'disc'} for a configuration (None where unused)."""
-    image = args.obs == "image"
+    """{'planner', 'goal_encoder', 'policy', 'disc', 'frames'} for a configuration (None where unused);
+    frames: the frozen encoder of the features mode (not trained; rollouts encode their frames with it)."""
+    image, features = mode(args) == "image", mode(args) == "features"
     n_sub = len(subgoals.parts(args.policy))
     planner = goal_enc = None
     if n_sub:
@@ -241,9 +260,13 @@ def build_models(args, dims):
         feat = args.policy_net.image_feat
         goal_enc = cvae.CameraEncoder(feat) if image else torch.nn.Identity()
         cond_dim = len(data.IMAGE_KEYS) * feat if image else dims["obs_dim"]
-    policy = gmm_rnn.Policy(dims["proprio_dim"] if image else dims["obs_dim"], cond_dim, args.policy_net, image)
+    pol_dim = dims["proprio_dim"] if image else dims["obs_dim"] + (dims["proprio_dim"] if features else 0)
+    policy = gmm_rnn.Policy(pol_dim, cond_dim, args.policy_net, image, wide=args.obs == "image")
     disc = cvae.PatchDiscriminator() if image and planner is not None and args.planner.gan_weight > 0 else None
-    return {"planner": planner, "goal_encoder": goal_enc, "policy": policy, "disc": disc}
+    # DEVIATION (features mode, docs/models.md): the planner reconstructs the subgoal's frozen features, not
+    # its frames (no pixel decoder, so no GAN), and neither it nor the policy trains an encoder (so no VIP term)
+    frames = vip.CameraFeatures(args.subgoals.vip_dim).requires_grad_(False) if features else None
+    return {"planner": planner, "goal_encoder": goal_enc, "policy": policy, "disc": disc, "frames": frames}
 
 
 def joint_loss(models, batch, beta, args, latent=None):
@@ -252,7 +275,7 @@ def joint_loss(models, batch, beta, args, latent=None):
     B, T = batch["pad_mask"].shape
     flat = lambda v: v.flatten(0, 1)
     terms, d_loss = {}, None
-    image, cfg = args.obs == "image", args.planner
+    image, cfg = mode(args) == "image", args.planner
     if models["planner"] is not None:
         l, planner_loss, info, recon = models["planner"](flat(batch["s"]), flat(batch["g"]), flat(batch["sub"]), beta,
                                                       latent or args.train_latent)
@@ -325,30 +348,6 @@ def check_terms(terms, step, ckpt_path, limit=1e6):
                                 f"lower --lr (or --planner.beta) and rerun with --resume.")
 
 
-def plot_losses(csv_path, png_path):
-    plt = artifacts.pyplot()
-    with open(csv_path) as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return
-    cols = [c for c in rows[0] if c not in ("step", "beta", "time_s") and any(r[c] for r in rows)]   # no valid split: no valid_nll
-    panels = [[c] for c in cols if not c.startswith("valid_nll")] + ([[c for c in cols if c.startswith("valid_nll")]]
-                                                                     if any(c.startswith("valid_nll") for c in cols) else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8))
-    step = [int(r["step"]) for r in rows]
-    for ax, panel in zip(np.atleast_1d(axes), panels):
-        for c in panel:                          # the validation NLL with each latent, in one panel
-            y = np.array([float(r[c]) if r[c] else np.nan for r in rows])
-            ax.plot(step, y, label=c.replace("valid_nll_", "") if len(panel) > 1 else None)
-        if np.nanmin(y) > 0 and np.nanmax(y) > 100 * np.nanmin(y):
-            ax.set_yscale("log")                 # the reconstruction term falls by orders of magnitude
-        ax.set(title="valid_nll" if len(panel) > 1 else panel[0], xlabel="step")
-        if len(panel) > 1:
-            ax.legend(fontsize=7)
-    fig.tight_layout()
-    artifacts.save_figure(fig, png_path, 100, say=False)
-
-
 # ============================================================================ 6. Training loop
 def matching_checkpoint(args, path):
     """The run folder's checkpoint if it is this configuration's; one trained on another
@@ -393,15 +392,18 @@ def train_locked(args, ckpt_path, csv_path):
     rng = np.random.default_rng(args.seed)
     train_set, stats = load_arrays(args, "train")
     valid, _ = load_arrays(args, "valid", stats)
-    image = args.obs == "image"
-    batch_size = args.image_batch if image else args.batch
+    image = mode(args)                  # state | image | features
+    # DEVIATION (features mode): the state batch, since a step costs a state step (the image batch is 16)
+    batch_size = args.image_batch if image == "image" else args.batch
     dims = data_dims(train_set)
     models = build_models(args, dims)
     vip_path = vip.weights_path(args.dataset)
-    if image and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
+    if image == "image" and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
         # Sec. IV-B: the shared encoder starts from the VIP-trained one (vip.py, trained when labelling)
         models["planner"].encoder.frame.load_state_dict(vip.load_weights(vip_path)[0])
         print(f"planner image encoder initialised from {vip_path}")
+    if image == "features" and ck is None:   # the encoder the cached features came from, kept for rollouts
+        models["frames"].frame.load_state_dict(vip.load_weights(vip_path)[0])
     for m in built(models):
         m.to(args.device).train()
     opts = {"main": torch.optim.Adam(trainable(models), lr=args.lr)}
@@ -454,7 +456,7 @@ def train_locked(args, ckpt_path, csv_path):
         signal.signal(signal.SIGINT, old_handler)
         bar.close()
     save(args.steps)
-    plot_losses(csv_path, os.path.join(args.run, "losses.png"))
+    artifacts.plot_losses(csv_path, os.path.join(args.run, "losses.png"))
     print(f"trained {args.policy} on {args.task} ({args.obs}, {args.scale}) in {time.time() - t0:.0f} s -> {ckpt_path}")
     return ckpt_path
 
@@ -472,7 +474,7 @@ def valid_nll(models, valid, starts, args):
     for m in built(models):
         m.eval()
     torch_state = torch.get_rng_state()          # keep the training RNG stream untouched
-    batch = make_batch(valid, starts, args.obs == "image", args.device)
+    batch = make_batch(valid, starts, mode(args), args.device)
     out = {}
     for latent, col in VALID_LATENTS.items():    # the goal baseline has no latent: one value, three times
         _, terms, _ = joint_loss(models, batch, args.planner.beta, args, latent)

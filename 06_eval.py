@@ -38,7 +38,6 @@ import contextlib
 import dataclasses
 import glob
 import importlib
-import json
 import multiprocessing as mp
 import os
 import sys
@@ -53,6 +52,7 @@ import artifacts
 import claims
 import cli
 import mimicgen
+import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -149,7 +149,8 @@ class Agent:
         torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
         ck = training.load_checkpoint(ckpt_path, device)
         self.args, self.stats, self.env_args = cli.from_dict(training.Args, ck["args"]), ck["stats"], ck["env_args"]
-        self.parts, self.image = subgoals.parts(self.args.policy), self.args.obs == "image"
+        self.mode = training.mode(self.args)       # state | image (frames in, frames decoded) | features
+        self.parts, self.image = subgoals.parts(self.args.policy), self.mode == "image"
         self.device, self.sample, self.decode = device, sample, decode
         self.models = training.build_models(self.args, ck["dims"])
         for k, sd in ck["models"].items():
@@ -159,12 +160,27 @@ class Agent:
         self.subgoal = None
 
     def _inputs(self, obs):
+        """(the planner's s_t, the policy's observation) from an env observation."""
+        if self.mode == "features":   # both cameras through the frozen encoder, as the cached features were made
+            frames = torch.as_tensor(np.stack([obs[k] for k in data.IMAGE_KEYS])[None], device=self.device)
+            feat = {vip.FEATURES: self.models["frames"](frames)[0].cpu().numpy()}
+            x = torch.as_tensor(data.obs_vector(feat, self.stats, [vip.FEATURES]), device=self.device)
+            prop = data.obs_vector(obs, self.stats, gmm_rnn.PROPRIO_KEYS)
+            return x, torch.cat([x, torch.as_tensor(prop, device=self.device)])
         x = torch.as_tensor(data.obs_vector(obs, self.stats, data.LOW_DIM_KEYS), device=self.device)
         if not self.image:
             return x, x
         prop = torch.as_tensor(data.obs_vector(obs, self.stats, gmm_rnn.PROPRIO_KEYS), device=self.device)
         frames = {k: torch.as_tensor(np.ascontiguousarray(obs[k]), device=self.device) for k in data.IMAGE_KEYS}
         return torch.stack([frames[k] for k in data.IMAGE_KEYS]), {"proprio": prop, **frames}   # (C, 84, 84, 3)
+
+    def demo_vectors(self, split="train"):
+        """{demo: (T, D)}: the planner's normalised vectors (state, or frozen features) of a split's demos."""
+        demos = data.load_demos(self.args.dataset, data.LOW_DIM_KEYS, split)
+        if self.mode != "features":
+            return {n: data.obs_vector(d["obs"], self.stats, data.LOW_DIM_KEYS) for n, d in demos.items()}
+        feats = vip.features(self.args.dataset, self.models["frames"].frame.state_dict())
+        return {n: data.obs_vector({vip.FEATURES: feats[n]}, self.stats, [vip.FEATURES]) for n in demos}
 
     def reset(self, goal_obs):
         self.g, _ = self._inputs(goal_obs)
@@ -194,17 +210,18 @@ def fluctuations(progress, eta=0.1):
 
 
 class ProgressMap:
-    """Predicted subgoal -> progress of the nearest training-demo frame (t / (T - 1))."""
+    """Predicted subgoal -> progress of the nearest training-demo frame (t / (T - 1)): nearest in
+    pixels (4x4-pooled agentview) for decoded frames, else in the planner's vector space."""
 
-    def __init__(self, dataset, stats, image):
-        keys = ["agentview_image"] if image else data.LOW_DIM_KEYS
-        demos = data.load_demos(dataset, keys, "train")
-        self.image = image
-        if image:
-            self.frames = torch.as_tensor(np.concatenate([self._small(d["obs"]["agentview_image"]) for d in demos.values()]))
+    def __init__(self, agent):
+        self.image = agent.image
+        if self.image:
+            demos = data.load_demos(agent.args.dataset, ["agentview_image"], "train")
+            vectors = {n: self._small(d["obs"]["agentview_image"]) for n, d in demos.items()}
         else:
-            self.frames = torch.as_tensor(np.concatenate([data.obs_vector(d["obs"], stats, keys) for d in demos.values()]))
-        self.progress = np.concatenate([np.arange(len(d["actions"])) / max(len(d["actions"]) - 1, 1) for d in demos.values()])
+            vectors = agent.demo_vectors()
+        self.frames = torch.as_tensor(np.concatenate(list(vectors.values())))
+        self.progress = np.concatenate([np.arange(len(v)) / max(len(v) - 1, 1) for v in vectors.values()])
 
     @staticmethod
     def _small(frames):   # (N, 84, 84, 3) in 0-255 or [0, 1] -> (N, 21*21*3) in [0, 1], 4x4 mean-pooled
@@ -229,27 +246,34 @@ def initial_state(env, seed, i, draw=0):
     return env.reset()
 
 
-def trial_goal(env, task, seed, i):
+def trial_goal(env, task, seed, i, expert_env=None):
     """Trial (seed, i)'s goal and draw: the last stored frame of the expert's episode, recorded as a
     demo is (01's run_episode), the frame a training goal is (docs/evaluation.md). A failed expert
-    run is replaced by the next draw (1, 2, ...); deterministic in (seed, i)."""
-    horizon, env.horizon = env.horizon, type(env).horizon_default   # the expert has the task's horizon
+    run is replaced by the next draw (1, 2, ...); deterministic in (seed, i). With `expert_env` (the
+    task without cameras) the expert runs unrendered and only its last stored state is rendered, in
+    `env`: the same observation (a pure function of the state, tasks/base.py), a few times faster."""
+    runner = expert_env or env
+    horizon, runner.horizon = runner.horizon, type(runner).horizon_default   # the expert has the task's horizon
     try:
         for draw in range(MAX_DRAWS):
-            ep, _ = data.run_episode(task, trial_seed(seed, i, draw), images=env.use_camera_obs,
-                                     camera_size=env.camera_heights[0], env=env)
-            if ep["success"]:
+            ep, _ = data.run_episode(task, trial_seed(seed, i, draw), images=runner.use_camera_obs,
+                                     camera_size=runner.camera_heights[0], env=runner)
+            if ep["success"] and runner is env:
                 return {k: v[-1] for k, v in ep["obs"].items()}, draw
+            if ep["success"]:            # the same scene in `env`, then the expert's last stored state
+                initial_state(env, seed, i, draw)
+                obs = data.reset_to(env, ep["states"][-1])
+                return {k: obs[k] for k in [*ep["obs"], *data.IMAGE_KEYS] if k in obs}, draw
     finally:
-        env.horizon = horizon
+        runner.horizon = horizon
     raise RuntimeError(f"the scripted expert failed {MAX_DRAWS} draws in a row for trial ({seed}, {i}); "
                        f"check the task's expert with bench/expert_success.py.")
 
 
-def rollout(env, task, agent, seed, i, progress_map=None, on_step=None):
+def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None):
     """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (videos.py)."""
     # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
-    goal_obs, draw = trial_goal(env, task, seed, i)
+    goal_obs, draw = trial_goal(env, task, seed, i, expert_env)
     # restart from the same state and let the agent act
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
@@ -290,14 +314,15 @@ def _init_worker(ckpt, task, eta, horizon, sample):
     import tasks
     Env, _ = tasks.get(task)
     agent = Agent(ckpt, sample=sample)
-    image = agent.image
+    image = agent.args.obs == "image"
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
-              pm=ProgressMap(agent.args.dataset, agent.stats, image) if agent.models["planner"] else None)
+              expert_env=Env(use_camera_obs=False) if image else None,   # image trials: the expert unrendered
+              pm=ProgressMap(agent) if agent.models["planner"] else None)
 
 
 def _run(job):
     seed, i = job
-    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"])
+    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"], expert_env=_W["expert_env"])
     r["fluctuations"] = fluctuations(r["progress"], _W["eta"]) if r["progress"] else 0
     return r
 
@@ -382,18 +407,6 @@ def sweep(args):
         evaluate(cell)
 
 
-def mark_extremes(means, stds):
-    """Table I's rule: the best is bold, the worst marked, only where it differs from every
-    other cell by more than its own std. Returns (best index or None, worst index or None)."""
-    m = np.asarray(means, float)
-    if len(m) < 2:
-        return None, None
-    order = np.argsort(m)
-    best, worst = order[-1], order[0]
-    return (int(best) if m[best] - m[order[-2]] > stds[best] else None,
-            int(worst) if m[order[1]] - m[worst] > stds[worst] else None)
-
-
 def table(args):
     """Table I from the records: a row per task, obs, scale and settings (success mean ± std over
     seeds), the expert's success per row, and an average row per modality, scale and protocol
@@ -410,7 +423,7 @@ def table(args):
         settings[row] = {**{k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")},
                          "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
         protocol[row] = cli.digest(settings[row], 6)
-    tags = variant_tags(settings)
+    tags = claims.variant_tags(settings)
     name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
     cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
@@ -421,9 +434,9 @@ def table(args):
         stats = [summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
         grid[r] = [m for m, _ in stats]
         expert = expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
-        lines.append(f"| {name(*row)} | {row[1]} | " + marked(stats) + f" | {expert:.2f} |")
+        lines.append(f"| {name(*row)} | {row[1]} | " + claims.marked(stats) + f" | {expert:.2f} |")
     averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
-    avg_tags = variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
+    avg_tags = claims.variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
     said = ["Claims (claims.py), for each average row (C4 on all of its rows' rollouts):"]
     for obs, scale, proto in averages:
         members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
@@ -433,7 +446,7 @@ def table(args):
         label = f"average ({scale}{tag}, {len(common)} of {len(members)} tasks)"
         stats = [(grid[common, j].mean(), grid[common, j].std()) if common and j in present else (np.nan, 0.0)
                  for j in range(len(cols))]
-        lines.append(f"| {label} | {obs} | " + (marked(stats) if common else " | ".join(["n/a"] * len(cols))) + " | |")
+        lines.append(f"| {label} | {obs} | " + (claims.marked(stats) if common else " | ".join(["n/a"] * len(cols))) + " | |")
         what = f"{obs}, {scale}{tag}, {len(common)} task{'s' * (len(common) != 1)}"
         said += claims.success_claims(what, {cols[j]: [groups[rows[r]][cols[j]] for r in common] for j in present})
         said.append(f"- C4 ({obs}, {scale}{tag}, all {len(members)} tasks): " + claims.fluctuation_summary(
@@ -446,33 +459,6 @@ def table(args):
                       "success rate (Table I layout)")
     print(text)
     return text
-
-
-def variant_tags(settings, most=3):
-    """For rows of one task, obs and scale with different settings: ' [k=v, ...]' naming the
-    settings that differ between them (their hash where more than `most` differ)."""
-    tags = {}
-    for row in settings:
-        peers = [r for r in settings if r[:3] == row[:3]]
-        if len(peers) < 2:
-            continue
-        keys = sorted({k for r in peers for k in settings[r]} - {"dataset_fingerprint"})
-        differ = [k for k in keys if len({json.dumps(settings[r].get(k)) for r in peers}) > 1]
-        if 0 < len(differ) <= most:
-            tags[row] = " [" + ", ".join(f"{k}={settings[row].get(k)}" for k in differ) + "]"
-        else:
-            tags[row] = f" [{row[3]}]"
-    return tags
-
-
-def marked(stats):
-    """A row's cells (mean ± std), the best bold and the worst marked by Table I's rule."""
-    have = [j for j, (m, _) in enumerate(stats) if np.isfinite(m)]
-    b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
-    text = lambda m, s: "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
-    return " | ".join(f"**{text(m, s)}**" if b is not None and j == have[b] else
-                      f"{text(m, s)} (worst)" if w is not None and j == have[w] else text(m, s)
-                      for j, (m, s) in enumerate(stats))
 
 
 def write_videos(args, ckpt):   # --video N: N rollout videos, drawn by videos.py

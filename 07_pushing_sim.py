@@ -54,6 +54,9 @@ class Args:
     `table` rebuilds it from the records; `figure` draws Fig. 5(d, e)."""
     obs: str = "state"
     """state | image"""
+    image_encoder: str = "joint"
+    """image runs: joint (encoders trained with the networks; Fig. 5(d, e) shows the planner's own decoded
+    frames) | frozen (05's course image mode: cached VIP features, minutes instead of hours; no figure)"""
     tasks: str = "push1,push2"
     """comma-separated pushing tasks (Task 1, Task 2)"""
     policies: str = "all"
@@ -109,6 +112,8 @@ def resolve(args):
     import tasks
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
+    if args.image_encoder not in ("joint", "frozen"):
+        raise UserError(f"unknown --image-encoder {args.image_encoder!r}; choose joint or frozen.")
     task_list = [tasks.resolve(t) for t in args.tasks.split(",")]
     for t in task_list + [tasks.resolve(args.figure_task)]:
         if t not in TASKS:
@@ -148,7 +153,9 @@ def dataset(args, task, obs):
 def train_config(args, task, obs, policy):
     """05's configuration of one policy's run in the study (its dataset collected if missing)."""
     return training.at_scale("course", task=task, obs=obs, policy=policy, steps=steps(args, obs), demos=args.demos,
-                             dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs, policy),
+                             image_encoder=args.image_encoder,
+                             dataset=dataset(args, task, obs), run=os.path.join(args.runs, task, obs + (
+                                 "-frozen" if obs == "image" and args.image_encoder == "frozen" else ""), policy),
                              resume=True, workers=args.workers, seed=args.seed, device=args.device,
                              subgoals=args.subgoals, planner=args.planner, policy_net=args.policy_net)
 
@@ -260,6 +267,8 @@ def figure(args, columns=4):
     task, policy = args.figure_task, args.figure_policy
     if not subgoals.parts(policy):
         raise UserError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")
+    if args.image_encoder != "joint":
+        raise UserError("Fig. 5(d, e) shows the planner's own decoded frames, which only --image-encoder joint has.")
     ckpt = train_one(args, task, "image", policy)
     env = tasks.make(task, use_camera_obs=True)
     ep, _ = data.run_episode(task, evaluation.trial_seed(args.seed, 0), images=True, env=env)   # trial 0's expert run

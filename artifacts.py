@@ -17,7 +17,7 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
 - `write_json` / `read_json` / `commit`: a result record, written atomically, and the
   commit of the code that made it.
 - `pyplot()` / `save_figure(fig, path)` / `heatmap(...)`: figures go to files (matplotlib's Agg
-  backend); `heatmap` draws Table I's grid of rates.
+  backend); `heatmap` draws Table I's grid of rates, `plot_losses` a run's training curves.
 
 Imported by 01_data.py and later chapters; imports the standard library and tasks' UserError
 (numpy and matplotlib only to draw).
@@ -193,3 +193,29 @@ def heatmap(grid, cols, rows, path, title):
     ax.set_title(title)
     fig.tight_layout()
     save_figure(fig, path, 120, say=False)
+
+
+def plot_losses(csv_path, png_path):
+    """A run's losses.csv as one panel per term (the validation NLLs, one per latent, share a panel)."""
+    import numpy as np
+    plt = pyplot()
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    cols = [c for c in rows[0] if c not in ("step", "beta", "time_s") and any(r[c] for r in rows)]   # no valid split: no valid_nll
+    panels = [[c] for c in cols if not c.startswith("valid_nll")] + ([[c for c in cols if c.startswith("valid_nll")]]
+                                                                     if any(c.startswith("valid_nll") for c in cols) else [])
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8))
+    step = [int(r["step"]) for r in rows]
+    for ax, panel in zip(np.atleast_1d(axes), panels):
+        for c in panel:                          # the validation NLL with each latent, in one panel
+            y = np.array([float(r[c]) if r[c] else np.nan for r in rows])
+            ax.plot(step, y, label=c.replace("valid_nll_", "") if len(panel) > 1 else None)
+        if np.nanmin(y) > 0 and np.nanmax(y) > 100 * np.nanmin(y):
+            ax.set_yscale("log")                 # the reconstruction term falls by orders of magnitude
+        ax.set(title="valid_nll" if len(panel) > 1 else panel[0], xlabel="step")
+        if len(panel) > 1:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, png_path, 100, say=False)

@@ -20,9 +20,16 @@ margin with its uncertainty, so a reader sees when "held" is within the noise:
 - fluctuation rates: mean over rollouts of fluctuating steps per 100 steps, with their
   standard errors (std / sqrt(n)), combined the same way for C4's margin.
 
+Table I's cells are marked by the paper's rule (`mark_extremes`, `marked`): the best bold, the
+worst marked, each only where it differs from every other cell by more than its own std.
+
+Rows of one task whose settings differ (another --train-latent, say) are named by what
+differs (`variant_tags`), so that they are never averaged or compared unawares.
+
 Imported by 06_eval.py (`table`); imports 02_subgoals.py (policy names and parts).
 """
 import importlib
+import json
 
 import numpy as np
 
@@ -102,3 +109,42 @@ def fluctuation_summary(cells):
             f"dual {d:.2f} ± {se(dual):.2f} (standard errors; {len(single)} and {len(dual)} rollouts); "
             f"single-subgoal policies fluctuate {more} dual (paper: 49% more). "
             f"C4, single fluctuate more than dual: **{verdict}**, {_margin(s - d, err)}.")
+
+
+def variant_tags(settings, most=3):
+    """For rows of one task, obs and scale with different settings: ' [k=v, ...]' naming the
+    settings that differ between them (their hash where more than `most` differ)."""
+    tags = {}
+    for row in settings:
+        peers = [r for r in settings if r[:3] == row[:3]]
+        if len(peers) < 2:
+            continue
+        keys = sorted({k for r in peers for k in settings[r]} - {"dataset_fingerprint"})
+        differ = [k for k in keys if len({json.dumps(settings[r].get(k)) for r in peers}) > 1]
+        if 0 < len(differ) <= most:
+            tags[row] = " [" + ", ".join(f"{k}={settings[row].get(k)}" for k in differ) + "]"
+        else:
+            tags[row] = f" [{row[3]}]"
+    return tags
+
+
+def mark_extremes(means, stds):
+    """Table I's rule: the best is bold, the worst marked, only where it differs from every
+    other cell by more than its own std. Returns (best index or None, worst index or None)."""
+    m = np.asarray(means, float)
+    if len(m) < 2:
+        return None, None
+    order = np.argsort(m)
+    best, worst = order[-1], order[0]
+    return (int(best) if m[best] - m[order[-2]] > stds[best] else None,
+            int(worst) if m[order[1]] - m[worst] > stds[worst] else None)
+
+
+def marked(stats):
+    """A row's cells (mean ± std), the best bold and the worst marked by Table I's rule."""
+    have = [j for j, (m, _) in enumerate(stats) if np.isfinite(m)]
+    b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
+    text = lambda m, s: "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
+    return " | ".join(f"**{text(m, s)}**" if b is not None and j == have[b] else
+                      f"{text(m, s)} (worst)" if w is not None and j == have[w] else text(m, s)
+                      for j, (m, s) in enumerate(stats))

@@ -78,9 +78,12 @@ def from_dict(cls, d):
 def outcome(args, drop=()):
     """The fields of a (nested) configuration that can change a result, flattened to dotted
     names: everything but paths, resumption, logging, workers, device and testing aids, and
-    the demos to make and how (the dataset's content hash, kept beside, stands for the data)."""
+    the demos to make and how (the dataset's content hash, kept beside, stands for the data),
+    and, for a state run, the image settings."""
     skip = {"dataset", "demos", "demos_from", "run", "resume", "ckpt_every", "log_every", "workers", "device", "kill_at",
             "results", "video", "overwrite", *drop}
+    if getattr(args, "obs", None) == "state":
+        skip.add("image_encoder")      # how frames are encoded is no part of a state run (05's --image-encoder)
     out = {}
     for k, v in dataclasses.asdict(args).items():
         if k not in skip:

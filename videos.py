@@ -1,7 +1,7 @@
 """Rollout videos (`06_eval.py --video N`): the agentview frame, the predicted subgoal(s)
 beside it, and how far the task's language plan has got.
 
-A state policy's predicted subgoal is a state vector; it is shown as the nearest training
+A state (or frozen-feature) policy's predicted subgoal is a vector; it is shown as the nearest training
 demo frame, rendered by replaying that frame's stored state. An image policy's decoded
 subgoal frames are shown as they come out of the planner's decoder.
 
@@ -48,12 +48,12 @@ def video_frame(env, obs, agent, t, n_done, size=168):
 
 
 class SubgoalRenderer:
-    """For state policies: show a predicted state subgoal as its nearest demo frame, rendered."""
+    """For state (and frozen-feature) policies: show a predicted subgoal vector as its nearest demo
+    frame in the planner's space, rendered from that frame's stored state."""
 
     def __init__(self, agent, env_cls):
         demos = data.load_demos(agent.args.dataset, data.LOW_DIM_KEYS, "train")
-        self.x = torch.as_tensor(np.concatenate([data.obs_vector(d["obs"], agent.stats, data.LOW_DIM_KEYS)
-                                                 for d in demos.values()]))
+        self.x = torch.as_tensor(np.concatenate(list(agent.demo_vectors().values())))
         self.states = np.concatenate([d["states"] for d in demos.values()])
         self.models = sum([[d["model_file"]] * len(d["actions"]) for d in demos.values()], [])
         self.env, self.model = env_cls(use_camera_obs=True), None

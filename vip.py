@@ -10,15 +10,21 @@ encoder. This file gives both what they need, for any dataset:
   subgoals of a state row are then the paper's: chosen on frames, not on the state vector.
 - **The encoder.** VIP (Ma et al. 2023) trained on the dataset's own frames, cached beside
   the dataset (`<stem>.vip.pt`) with the fingerprint of what it was trained on.
+- **Frozen features** (the course image mode of 05_train.py, docs/models.md): every stored
+  frame of both cameras through that encoder, once, cached beside the dataset
+  (`<stem>.features.hdf5`), so that an image training step costs about what a state step does.
 
 Sections
   1. Frames: stored, or rendered from the stored states (worker processes, cached)
   2. The encoder: four stride-2 convolutions, and the VIP objective
   3. Training and loading (cached), embedding
+  4. Frozen per-frame features of both cameras (cached)
 
 Imports 01_data.py; imported by 02_subgoals.py (and through it by 03_cvae.py and 05_train.py).
 """
+import hashlib
 import importlib
+import json
 import multiprocessing as mp
 import os
 
@@ -205,3 +211,73 @@ def encoder(dataset, frames_, cfg, device="cpu"):
 def embed_frames(enc, frames_, device="cpu", chunk=256):
     return np.concatenate([enc(torch.as_tensor(frames_[i:i + chunk]).to(device)).cpu().numpy()
                            for i in range(0, len(frames_), chunk)])
+
+
+# ============================================================================ 4. Frozen features
+FEATURES = "image_features"      # the obs key the features take in 05's arrays (both cameras, data.IMAGE_KEYS order)
+
+
+def features_path(dataset):
+    return os.path.splitext(dataset)[0] + ".features.hdf5"
+
+
+class CameraFeatures(nn.Module):
+    """(B, C, 84, 84, 3) uint8, one frame per camera (data.IMAGE_KEYS) -> (B, C dim): the same
+    FrameEncoder on each camera's frame, its features side by side (03's CameraEncoder, frozen)."""
+
+    def __init__(self, dim):
+        super().__init__()
+        self.frame = FrameEncoder(dim)
+
+    def forward(self, x):
+        return self.frame(x.flatten(0, 1)).view(len(x), -1)
+
+
+@torch.no_grad()
+def camera_features(enc, frames_by_camera, device="cpu", chunk=256):
+    """(T, C dim) float32 features of one demo: frames_by_camera (C, T, 84, 84, 3) uint8."""
+    x = np.stack(frames_by_camera, 1)                                        # (T, C, 84, 84, 3)
+    return np.concatenate([enc(torch.as_tensor(x[i:i + chunk]).to(device)).cpu().numpy()
+                           for i in range(0, len(x), chunk)]).astype(np.float32)
+
+
+def weights_digest(weights):
+    """A short hash of a state_dict's names and values: which encoder made a features cache."""
+    h = hashlib.sha256()
+    for k in sorted(weights):
+        h.update(k.encode())
+        h.update(weights[k].detach().cpu().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def features(dataset, weights, device="cpu"):
+    """{demo: (T, C dim) float32}: every stored frame of every camera through the frozen encoder
+    with these FrameEncoder `weights` (05 uses the dataset's VIP ones); computed once per dataset
+    and encoder, then read from `<stem>.features.hdf5`."""
+    enc = CameraFeatures(weights["net.9.weight"].shape[0])
+    enc.frame.load_state_dict(weights)
+    enc = enc.to(device).eval()
+    path = features_path(dataset)
+    fp = json.dumps({"dataset": artifacts.fingerprint(dataset), "encoder": weights_digest(weights)})
+
+    def reader(p):
+        with h5py.File(p, "r") as f:
+            return {n: f[n][()] for n in f} if f.attrs["fingerprint"] == fp else None
+    with artifacts.locked(path):
+        got = artifacts.read(path, reader, "frozen-features cache")
+        if got is None:
+            with data.open_dataset(dataset) as f:
+                names = data.check_layout(f)
+                if any(k not in f["data"][names[0]]["obs"] for k in data.IMAGE_KEYS):
+                    raise data.UserError(f"{dataset} stores no {' and '.join(data.IMAGE_KEYS)} frames; image "
+                                         f"observations need an image dataset (`01_data.py collect --images`).")
+                got = {n: camera_features(enc, [f["data"][n]["obs"][k][()] for k in data.IMAGE_KEYS], device)
+                       for n in tqdm(names, desc="frozen features", unit="demo")}
+            tmp = path + ".partial"
+            with h5py.File(tmp, "w") as f:
+                f.attrs["fingerprint"] = fp
+                for n, x in got.items():
+                    f.create_dataset(n, data=x)
+            os.replace(tmp, path)
+            print(f"wrote {path} ({sum(len(x) for x in got.values())} frames x {len(data.IMAGE_KEYS)} cameras)")
+    return got

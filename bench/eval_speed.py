@@ -32,9 +32,15 @@ def worker(job):
     E = importlib.import_module("06_eval")
     env = tasks.make(task)
     agent = E.Agent(ckpt) if use_agent else None
+    goal = E.initial_state(env, 0, 0)
+    return steps, env_seconds(E, env, agent, goal, steps)
+
+
+def env_seconds(E, env, agent, goal, steps):
+    """Seconds inside `steps` env steps from trial (0, 0)'s initial state, the agent (toward `goal`)
+    choosing every action, or random actions without one; resets are not timed (bench/image_cell.py too)."""
     rng = np.random.default_rng(0)
     obs = E.initial_state(env, 0, 0)
-    goal = obs
     if agent:
         agent.reset(goal)
     for _ in range(5):                          # warm-up
@@ -45,11 +51,11 @@ def worker(job):
         a = agent.act(obs) if agent else rng.uniform(-1, 1, 7)
         obs, _, done, _ = env.step(a)
         total += time.perf_counter() - t0
-        if done:                                # resets are not timed (only the agent ever gets there)
+        if done:                                # only the agent ever gets there
             obs = E.initial_state(env, 0, 0)
             if agent:
                 agent.reset(goal)
-    return steps, total
+    return total
 
 
 def rate(pool, ckpt, task, steps, workers, use_agent):

@@ -65,14 +65,14 @@ def project_steps(dataset, policy):
     opt = torch.optim.Adam(T.trainable(models), lr=args.lr)
     rng = np.random.default_rng(0)
     starts = lambda: rng.integers(len(data["seq"]), size=args.batch)
-    fixed = T.make_batch(data, starts(), False, "cpu")
+    fixed = T.make_batch(data, starts(), "state", "cpu")
 
     def train_step():
         loss, _, _ = T.joint_loss(models, fixed, args.planner.beta, args)
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return train_step, (lambda: T.make_batch(data, starts(), False, "cpu")), args, dims
+    return train_step, (lambda: T.make_batch(data, starts(), "state", "cpu")), args, dims
 
 
 def main():

@@ -180,7 +180,9 @@ def test_a_chapter_flag_on_the_command_line_reaches_the_built_model(coffee_file,
     assert r.returncode == 0, r.stderr[-2000:]
     assert "success" in r.stdout
     assert evaluation.Agent(str(tmp_path / "b" / "checkpoint.pt")).models["planner"].prior.K == 5
-    subgoals.label(path, subgoals.Args())                                                    # leave the shared file as it was
+    # leave the shared file's labels at the defaults (the definitions without the frame embedder: the
+    # others are relabelled by whichever test needs them, and VIP's 1500 steps are not paid here)
+    subgoals.label(path, subgoals.Args(), defs=["goal", "time-1", "language-1"])
 
 
 @pytest.mark.slow

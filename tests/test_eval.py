@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import artifacts
+import claims
 
 from conftest import ROOT
 
@@ -46,10 +47,10 @@ def test_success_arithmetic_on_hand_made_records():
 
 def test_table_marking_rule():
     # best 0.9 is more than its std (0.05) above the next (0.7): bold; worst 0.1 vs next 0.12: within std
-    assert evaluation.mark_extremes([0.1, 0.7, 0.9, 0.12], [0.05, 0.1, 0.05, 0.05]) == (2, None)
+    assert claims.mark_extremes([0.1, 0.7, 0.9, 0.12], [0.05, 0.1, 0.05, 0.05]) == (2, None)
     # a big std on the best cell keeps it unmarked; the worst stands out
-    assert evaluation.mark_extremes([0.1, 0.7, 0.75, 0.5], [0.02, 0.1, 0.2, 0.05]) == (None, 0)
-    assert evaluation.mark_extremes([0.5], [0.1]) == (None, None)
+    assert claims.mark_extremes([0.1, 0.7, 0.75, 0.5], [0.02, 0.1, 0.2, 0.05]) == (None, 0)
+    assert claims.mark_extremes([0.5], [0.1]) == (None, None)
 
 
 def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
@@ -85,7 +86,7 @@ def test_rows_of_other_settings_are_named_by_what_differs():
     settings = {("coffee", "state", "course", "h1"): base,
                 ("coffee", "state", "course", "h2"): {**base, "train_latent": "prior"},
                 ("threading", "state", "course", "h3"): {**base, "task": "threading"}}
-    tags = evaluation.variant_tags(settings)
+    tags = claims.variant_tags(settings)
     assert tags == {("coffee", "state", "course", "h1"): " [train_latent=posterior]",
                     ("coffee", "state", "course", "h2"): " [train_latent=prior]"}          # threading has one row
 
@@ -186,3 +187,19 @@ def test_trial_goal_is_a_demo_goal_and_failed_draws_are_redrawn(data, monkeypatc
     monkeypatch.setattr(evaluation.data, "run_episode", lambda task, seed, **kw: ({"success": False}, None))
     with pytest.raises(RuntimeError, match="failed 2 draws in a row for trial"):
         evaluation.trial_goal(env, "push1", 0, 0)
+
+
+@pytest.mark.slow
+def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(data):
+    """An image trial's expert may run without cameras, its last stored state then rendered: every
+    key of the goal observation, both cameras' frames included, is the one the rendered run stores;
+    the env is left at the trial's initial scene for the rollout's own restart."""
+    import tasks
+    Env, _ = tasks.get("coffee")
+    env, plain = Env(use_camera_obs=True), Env(use_camera_obs=False)
+    slow, d_slow = evaluation.trial_goal(env, "coffee", 0, 1)
+    fast, d_fast = evaluation.trial_goal(env, "coffee", 0, 1, expert_env=plain)
+    assert d_slow == d_fast and set(slow) == set(fast) and set(data.IMAGE_KEYS) <= set(fast)
+    for k in slow:
+        np.testing.assert_allclose(fast[k], slow[k], atol=1e-9, err_msg=k)
+    assert plain.horizon == Env.horizon_default

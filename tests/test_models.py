@@ -222,14 +222,9 @@ def test_unknown_policy_and_missing_checkpoint_errors(tmp_path):
     assert training.resolve(training.Args(policy="PDS-l1", task="Coffee_D0")) == training.Args(policy="pds-l1", task="coffee")
 
 
-@pytest.mark.slow
-def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
-    """Synthetic frames: 02 labels with a (3-step) VIP embedder and keeps its weights; a
-    2-step image run of 05 initialises the planner's shared encoder from them; the
-    checkpoint acts on an image observation."""
-    subgoals = importlib.import_module("02_subgoals")
+def synthetic_image_file(data, path, L=24):
+    """Two demos of random frames and low-dim obs in the robomimic layout (a Coffee env_args)."""
     rng = np.random.default_rng(0)
-    L = 24
     eps = []
     for i in range(2):
         obs = {"robot0_eef_pos": rng.normal(size=(L, 3)), "robot0_eef_quat": rng.normal(size=(L, 4)),
@@ -238,13 +233,24 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
         eps.append({"obs": obs, "actions": rng.uniform(-1, 1, (L, 7)), "states": np.zeros((L, 3)),
                     "rewards": np.zeros(L), "dones": np.eye(1, L, L - 1)[0], "model_file": "",
                     "signals": {"a": (np.arange(L) >= 10).astype(int)}, "plan": [["a", "do a"]], "success": True})
-    path = str(tmp_path / "img.hdf5")
     data.write_dataset(path, eps, {"env_name": "Coffee_D0"}, valid_frac=0.5)
+    return eps
+
+
+@pytest.mark.slow
+def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
+    """Synthetic frames: 02 labels with a (3-step) VIP embedder and keeps its weights; a
+    2-step image run of 05 (the joint encoders, the paper's) initialises the planner's shared
+    encoder from them; the checkpoint acts on an image observation."""
+    subgoals = importlib.import_module("02_subgoals")
+    path = str(tmp_path / "img.hdf5")
+    eps = synthetic_image_file(data, path)
     subgoals.label(path, subgoals.Args(vip_steps=3))
     vip = subgoals.vip.load_weights(subgoals.vip.weights_path(path))[0]
     run = str(tmp_path / "run")
-    training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run, steps=2,
-                       log_every=1, subgoals={"vip_steps": 3}))
+    joint = dict(task="coffee", obs="image", image_encoder="joint", policy="pds-l1", dataset=path, steps=2, log_every=1,
+                 subgoals={"vip_steps": 3})
+    training.train(training.at_scale("course", run=run, **joint))
     w0 = vip["net.0.weight"]
     first = lambda r: torch.load(os.path.join(r, "checkpoint.pt"), weights_only=True)["models"]["planner"]["encoder.frame.net.0.weight"]
     assert (first(run) - w0).abs().max() < 0.01                          # two Adam steps away from VIP's
@@ -252,14 +258,53 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
     assert (fresh - w0).abs().max() > 0.05                               # ... not from a fresh init
     # --resume on a run that has no checkpoint yet (how 06 and 07 make runs) starts from VIP too
     run_r = str(tmp_path / "run_resume")
-    training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run_r, steps=2,
-                       log_every=1, resume=True, subgoals={"vip_steps": 3}))
+    training.train(training.at_scale("course", run=run_r, resume=True, **joint))
     torch.testing.assert_close(first(run_r), first(run))
     ag = evaluation.Agent(os.path.join(run, "checkpoint.pt"))
     o = {k: v[3] for k, v in eps[0]["obs"].items()}
     ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
     a = ag.act(o)
     assert a.shape == (7,) and ag.subgoal.shape == (1, 2, 2, 84, 84, 3)     # (B, n_sub, cameras, ...)
+
+
+@pytest.mark.slow
+def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_them(data, tmp_path):
+    """The course image mode: the cached features of every frame are the VIP encoder applied to
+    that frame alone, camera by camera; a 3-step run trains on them with a state-sized batch,
+    keeps the encoder in its checkpoint, and its Agent encodes a fresh observation's frames to
+    the cached row; the goal baseline works the same way."""
+    subgoals, vip = importlib.import_module("02_subgoals"), importlib.import_module("vip")
+    path = str(tmp_path / "img.hdf5")
+    eps = synthetic_image_file(data, path)
+    frozen = dict(task="coffee", obs="image", dataset=path, steps=3, log_every=1, subgoals={"vip_steps": 3})
+    args = training.at_scale("course", policy="pds-l1", run=str(tmp_path / "pds"), **frozen)
+    assert args.image_encoder == "frozen" and training.mode(args) == "features"      # the course scale's
+    ckpt = training.train(args)
+    weights = vip.load_weights(vip.weights_path(path))[0]
+    enc = subgoals.FrameEncoder(32)
+    enc.load_state_dict(weights)
+    cache = vip.features(path, weights)
+    with torch.no_grad():   # the demo's frames one at a time, each camera on its own
+        for n, ep in zip(sorted(cache), eps):
+            one = lambda k, t: enc(torch.as_tensor(ep["obs"][k][t:t + 1]))[0].numpy()
+            ref = np.stack([np.concatenate([one(k, t) for k in data.IMAGE_KEYS]) for t in (0, 7, 23)])
+            np.testing.assert_allclose(cache[n][[0, 7, 23]], ref, rtol=1e-4, atol=1e-5)
+    ck = torch.load(ckpt, weights_only=True)
+    for k, w in weights.items():
+        torch.testing.assert_close(ck["models"]["frames"][f"frame.{k}"], w)   # the encoder the features came from
+    assert ck["dims"]["obs_dim"] == 2 * 32                                   # both cameras' features
+    ag = evaluation.Agent(ckpt)
+    assert ag.mode == "features" and not ag.image
+    o = {k: v[7] for k, v in eps[0]["obs"].items()}
+    x, pol_obs = ag._inputs(o)
+    st = ag.stats[vip.FEATURES]
+    np.testing.assert_allclose(x.numpy(), (cache[sorted(cache)[0]][7] - st["mean"]) / st["std"], rtol=1e-4, atol=1e-4)
+    assert pol_obs.shape == (2 * 32 + 9,)                                    # features, then proprio (eef pos, quat, gripper)
+    ag.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
+    assert ag.act(o).shape == (7,) and ag.subgoal.shape == (1, 2, 64)        # decoded subgoal features
+    goal = evaluation.Agent(training.train(training.at_scale("course", policy="goal", run=str(tmp_path / "goal"), **frozen)))
+    goal.reset({k: v[-1] for k, v in eps[0]["obs"].items()})
+    assert goal.act(o).shape == (7,)
 
 
 def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
@@ -297,3 +342,40 @@ def test_planner_and_policy_chapters_run_standalone(coffee_file):
     assert r.returncode == 0 and "action NLL" in r.stdout, r.stderr[-1500:]
     r = subprocess.run([sys.executable, "03_cvae.py"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "labelled dataset" in r.stderr
+
+
+@pytest.mark.slow
+def test_fig4_inversion_decoder_and_panels(data, tmp_path, monkeypatch):
+    """Fig. 4(a)'s parts on synthetic frames: the inversion decoder learns (its error on the training
+    frames falls), reads only the agentview half of a features vector, and a row shows the labelled
+    real subgoal frame, its inversion and the planner's decoded prediction for each subgoal."""
+    fig4, vip = importlib.import_module("fig4"), importlib.import_module("vip")
+    path = str(tmp_path / "img.hdf5")
+    eps = synthetic_image_file(data, path)
+    run = str(tmp_path / "pds")
+    ckpt = training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run,
+                                            steps=2, subgoals={"vip_steps": 3}))
+    agent = evaluation.Agent(ckpt)
+    weights = agent.models["frames"].frame.state_dict()
+    f = np.arange(64.0)
+    np.testing.assert_array_equal(fig4.agentview(f), np.arange(32.0))          # [agentview 32 | eye-in-hand 32]
+    feats = vip.features(path, weights)
+    frames = np.concatenate([ep["obs"]["agentview_image"] for ep in eps])
+    X = fig4.agentview(np.concatenate([feats[n] for n in sorted(feats, key=data.demo_sort_key)]))
+    def err(got):   # on the frames it was fitted to; a features vector's eye-in-hand half must not matter
+        dec = fig4.inverse_fn(got)
+        np.testing.assert_array_equal(dec(np.concatenate([X[0], X[0]])), dec(np.concatenate([X[0], 0 * X[0]])))
+        return np.mean([(dec(np.concatenate([x, x])) - fr / 255.0) ** 2 for x, fr in zip(X[:4], frames[:4])])
+    short, longer = fig4.train_inverse(frames[:4], X[:4], 1), fig4.train_inverse(frames[:4], X[:4], 80)
+    assert err(longer) < 0.9 * err(short)
+    decode = fig4.inverse(path, weights, 2)
+    assert os.path.exists(str(tmp_path / "img.inverse.pt"))
+    demo = {**data.load_demos(path, data.LOW_DIM_KEYS + data.IMAGE_KEYS, "all")["demo_0"], "name": "demo_0"}
+    row = fig4.panels(agent, demo, 5, decode)
+    idx = importlib.import_module("02_subgoals").load_labels(path, ["time-1", "language-1"])["demo_0"][5]
+    assert [t for t, _ in row][::3] == [f"time-1: real g(s_t) = frame {idx[0]}", f"language-1: real g(s_t) = frame {idx[1]}"]
+    np.testing.assert_array_equal(row[0][1], eps[0]["obs"]["agentview_image"][idx[0]] / 255.0)
+    assert all(im.shape == (84, 84, 3) and 0 <= im.min() and im.max() <= 1 for _, im in row)
+    monkeypatch.setattr(fig4, "checkpoint", lambda task, policy, threads=0: ckpt)
+    out = fig4.figure(fig4.Args(policies="pds-l1", inverse_steps=2, out=str(tmp_path / "fig.png")))
+    assert os.path.getsize(out) > 0
