@@ -2,16 +2,17 @@
 
 "The labeled subgoals and expert action are used to train the subgoal planner and action
 policy jointly": on every batch of length-10 windows the planner (03_cvae.py) encodes
-each step's labelled subgoal(s) into a posterior latent l_t, the policy (04_policy.py)
-reads [observation, l_t] and scores the demonstrated action, and one optimiser follows
+each step's labelled subgoal(s) into a posterior latent and learns Eq. 11, the policy
+(04_policy.py) reads [observation, l_t] and scores the demonstrated action, and one optimiser
+follows
 
     L = L_policy (action NLL) + L_planner (Eq. 11: -log p(g(s_t) | l_t, s_t, g) + beta KL)
         [+ lambda_GAN L_GAN + lambda_VIP L_VIP, image modality]
 
-with the policy's gradient flowing into the posterior (docs/models.md). The goal baseline has
-no planner; at rollout (06's `Agent`) the latent comes from the prior, re-planned every step.
-Image observations train their encoders jointly (the paper; `--image-encoder joint`); the course
-scale freezes the VIP encoder and trains on its cached per-frame features (docs/models.md).
+The policy's l_t is a prior sample, as at rollout (06's `Agent`): our measured choice over the
+posterior's latent (docs/models.md). The goal baseline has no planner. Image observations train
+their encoders jointly (the paper's; `--image-encoder joint`); the course scale freezes the VIP
+encoder and trains on its cached per-frame features (docs/models.md).
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
 `planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
@@ -82,8 +83,9 @@ class Args:
     """windows per step, image observations"""
     lr: cli.Positive = 1e-4
     """Adam learning rate (robomimic)"""
-    train_latent: str = "posterior"
-    """the l_t the policy reads in training: posterior (its gradient reaching q, docs/models.md) | detached | prior (a sample)"""
+    train_latent: str = "prior"
+    """the l_t the policy reads in training: prior (a sample of p(l | s_t, g), as it acts; our measured choice,
+    docs/models.md) | posterior (a sample of q, its gradient reaching q: DESIGN's reading of Fig. 1) | detached"""
     dataset: str = ""
     """dataset path (default data/<task>[_image][_paper][_scripted].hdf5)"""
     run: str = ""
@@ -466,7 +468,7 @@ VALID_LATENTS = {"posterior": "valid_nll_posterior", "mode": "valid_nll_mode", "
 
 @torch.no_grad()
 def valid_nll(models, valid, starts, args):
-    """Validation action NLL with each latent: the posterior's (as trained by default) and the
+    """Validation action NLL with each latent: the posterior's (how the paper's Fig. 1 reads) and the
     two a rollout can act on, the prior's top-mode mean and a prior sample (06's --act-latent).
     The gap between them is the train/act mismatch of docs/models.md."""
     if valid is None:

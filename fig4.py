@@ -70,6 +70,8 @@ def agentview(features):
     return features[..., :features.shape[-1] // len(data.IMAGE_KEYS)]
 
 
+# DEVIATION: the paper's planner decodes frames itself; the frozen-feature planner's predictions are
+# drawn through this second network, fitted after the fact (its blur is its own, not the planner's)
 def train_inverse(frames, feats, steps, seed=0, batch=32):
     """ImageDecoder(dim -> one 84x84 frame) fitted to frames (N, 84, 84, 3) uint8 from feats (N, dim)."""
     torch.manual_seed(seed)
@@ -77,9 +79,10 @@ def train_inverse(frames, feats, steps, seed=0, batch=32):
     dec = cvae.ImageDecoder(feats.shape[1], 1)
     opt = torch.optim.Adam(dec.parameters(), lr=1e-3)
     mu, sd = feats.mean(0), feats.std(0) + 1e-6
-    x = torch.as_tensor((feats - mu) / sd, dtype=torch.float32)
+    x = torch.as_tensor((feats - mu) / sd, dtype=torch.float32)           # (N, dim), normalised
     for _ in tqdm(range(steps), desc="inversion decoder", unit="step"):
         r = rng.integers(len(x), size=batch)
+        # mean squared error between the decoded frame (B, 84, 84, 3) and the real one, both in [0, 1]
         loss = ((dec(x[r])[:, 0] - torch.as_tensor(frames[r]).float() / 255) ** 2).mean()
         opt.zero_grad()
         loss.backward()

@@ -92,7 +92,7 @@ def main():
     p.add_argument("--rounds", type=int, default=2)
     a = p.parse_args()
     tmp = tempfile.mkdtemp()
-    vip_steps = 1500
+    vip_steps = T.SubgoalArgs().vip_steps       # 02's default, or a few steps for the throwaway demos
     if not os.path.exists(a.dataset):
         a.dataset, vip_steps = os.path.join(tmp, "coffee_image.hdf5"), 20   # a step costs the same whatever VIP learnt
         D.collect(D.Args(task=a.task, n=3, images=True, workers=min(a.workers, 3), out=a.dataset))
