@@ -267,7 +267,7 @@ def build_models(args, dims):
     disc = cvae.PatchDiscriminator() if image and planner is not None and args.planner.gan_weight > 0 else None
     # DEVIATION (features mode, docs/models.md): the planner reconstructs the subgoal's frozen features, not
     # its frames (no pixel decoder, so no GAN), and neither it nor the policy trains an encoder (so no VIP term)
-    frames = vip.CameraFeatures(args.subgoals.vip_dim).requires_grad_(False) if features else None
+    frames = cvae.CameraEncoder(args.subgoals.vip_dim).requires_grad_(False) if features else None
     return {"planner": planner, "goal_encoder": goal_enc, "policy": policy, "disc": disc, "frames": frames}
 
 

@@ -221,24 +221,11 @@ def features_path(dataset):
     return os.path.splitext(dataset)[0] + ".features.hdf5"
 
 
-class CameraFeatures(nn.Module):
-    """(B, C, 84, 84, 3) uint8, one frame per camera (data.IMAGE_KEYS) -> (B, C dim): the same
-    FrameEncoder on each camera's frame, its features side by side (03's CameraEncoder, frozen)."""
-
-    def __init__(self, dim):
-        super().__init__()
-        self.frame = FrameEncoder(dim)
-
-    def forward(self, x):
-        return self.frame(x.flatten(0, 1)).view(len(x), -1)
-
-
 @torch.no_grad()
-def camera_features(enc, frames_by_camera, device="cpu", chunk=256):
-    """(T, C dim) float32 features of one demo: frames_by_camera (C, T, 84, 84, 3) uint8."""
-    x = np.stack(frames_by_camera, 1)                                        # (T, C, 84, 84, 3)
-    return np.concatenate([enc(torch.as_tensor(x[i:i + chunk]).to(device)).cpu().numpy()
-                           for i in range(0, len(x), chunk)]).astype(np.float32)
+def camera_features(enc, frames_by_camera, device="cpu"):
+    """(T, C dim) float32 features of one demo: each camera's frames (C arrays (T, 84, 84, 3) uint8,
+    data.IMAGE_KEYS order) through the FrameEncoder `enc`, side by side, as 03's CameraEncoder puts them."""
+    return np.concatenate([embed_frames(enc, f, device) for f in frames_by_camera], 1).astype(np.float32)
 
 
 def weights_digest(weights):
@@ -254,8 +241,8 @@ def features(dataset, weights, device="cpu"):
     """{demo: (T, C dim) float32}: every stored frame of every camera through the frozen encoder
     with these FrameEncoder `weights` (05 uses the dataset's VIP ones); computed once per dataset
     and encoder, then read from `<stem>.features.hdf5`."""
-    enc = CameraFeatures(weights["net.9.weight"].shape[0])
-    enc.frame.load_state_dict(weights)
+    enc = FrameEncoder(weights["net.9.weight"].shape[0])
+    enc.load_state_dict(weights)
     enc = enc.to(device).eval()
     path = features_path(dataset)
     fp = json.dumps({"dataset": artifacts.fingerprint(dataset), "encoder": weights_digest(weights)})
