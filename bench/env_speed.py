@@ -4,7 +4,9 @@
 
 For each task: env steps/s replaying its scripted expert's actions (no images), the same
 with both 84x84 cameras (this project's render path: shadows and reflections off), and
-the raw `mj_step` ceiling of the same model (substeps/s / 25). References, same run:
+the raw `mj_step` ceiling of the same model (substeps/s / 25), and the task through robosuite's
+own controller substeps (`lean=False`: tasks/lean_control.py off, the same numbers bitwise)
+beside the default lean path. References, same run:
 robosuite Lift (Panda, OSC, 20 Hz, random actions) without images, and Lift with both
 84x84 cameras through robosuite's default render path. Prints ratios; asserts nothing.
 Targets (issue 2): task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path.
@@ -86,6 +88,7 @@ if __name__ == "__main__":
         # compares two measurements taken under the same load
         lift_rate = rate(lift_env, rand, a.steps)
         r = rate(env, acts, a.steps)
+        plain = rate(tasks.make(name, use_camera_obs=False, lean=False), acts, a.steps)
         ceil = mj_ceiling(env.sim.model._model)
         # robosuite's Lift does not re-bind its GL context before rendering: bind it here,
         # or its frames would go to the last-created context (and come back 15x "faster")
@@ -96,4 +99,4 @@ if __name__ == "__main__":
         cam_env.close()
         print(f"{name:22s} {r:7.1f} steps/s ({r / lift_rate:4.2f}x Lift {lift_rate:5.1f})   cameras {cam:6.1f} "
               f"({cam / lift_cam:4.2f}x Lift default cameras {lift_cam:4.1f})   mj_step ceiling {ceil:7.0f} "
-              f"({r / ceil:4.2f} of it)", flush=True)
+              f"({r / ceil:4.2f} of it)   robosuite's substeps {plain:6.1f} (lean {r / plain:4.2f}x)", flush=True)

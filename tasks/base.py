@@ -29,6 +29,8 @@ from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.binding_utils import MjRenderContextOffscreen
 from robosuite.utils.observables import Observable, sensor
 
+from . import lean_control
+
 TABLE_SIZE = (0.8, 0.8, 0.05)      # MimicGen D0: 0.8 x 0.8 table
 TABLE_TOP = np.array([0, 0, 0.8])  # table top at z = 0.8
 
@@ -135,8 +137,9 @@ class TableTask(ManipulationEnv):
     tracked_joints = ()  # joint names whose qpos is appended to the `object` vector
 
     def __init__(self, use_camera_obs=False, camera_size=84, horizon=None, seed=None,
-                 hard_reset=False, fast_render=True, has_offscreen_renderer=None, **kwargs):
+                 hard_reset=False, fast_render=True, has_offscreen_renderer=None, lean=True, **kwargs):
         self.fast_render = fast_render
+        self.lean, self._lean_ids = lean, None   # lean: controller substeps through lean_control (same numbers)
         kwargs.setdefault("initialization_noise", "default")
         super().__init__(
             robots="Panda",
@@ -282,6 +285,20 @@ class TableTask(ManipulationEnv):
         reward, done, info = self._post_action(action)
         self._update_observables(force=True)
         return self._get_observations(), reward, done, info
+
+    def _pre_action(self, action, policy_step=False):
+        """robosuite's, except the 24 substeps between goals: those go through lean_control,
+        which computes the same torques bitwise in about a third of the time."""
+        if policy_step or self._lean_ids is None:
+            super()._pre_action(action, policy_step)
+            if policy_step and self.lean:
+                arm = self.robots[0].composite_controller.part_controllers.get("right")
+                if not lean_control.supported(self):
+                    self._lean_ids = None
+                elif self._lean_ids is None or self._lean_ids.arm is not arm:
+                    self._lean_ids = lean_control.Ids(self)
+            return
+        lean_control.substep(self, self._lean_ids)
 
     # --- task semantics ------------------------------------------------------------------
     def reward(self, action=None):

@@ -1,0 +1,118 @@
+"""robosuite 1.5's controller substep for our one configuration, without its bookkeeping.
+
+robosuite steps the simulation 25 times per 20 Hz control step and runs the arm's
+operational-space controller (OSC) at every one of those substeps: the torques follow the
+arm's state at 500 Hz, the goal is set once per control step. On 2 cores the Python around
+that computation (name lookups, action-dimension checks, eight Jacobian calls where two
+give the same numbers, two reads of the base frame) took about two thirds of an env step
+(cProfile of a Coffee rollout: 5.9 of 8.5 s in `robot.control`, 1.4 s in MuJoCo itself).
+
+`substep(env)` does what `robot.control(action, policy_step=False)` does for the
+configuration every task here uses (one Panda arm, OSC_POSE on deltas in the base frame,
+fixed impedance, uncoupled position and orientation, no interpolators, SimpleGrip, "lite
+physics"), with the same floating-point operations in the same order, robosuite's own
+numba kernels for the OSC matrices, and the same controller state left behind. Nothing
+about the control changes: tests/test_lean_control.py steps two envs side by side, one
+through robosuite's path and one through this, and requires the simulation states to be
+bitwise equal. The first substep of each control step (where the new goal is set) still
+goes through robosuite. Any other configuration falls back to robosuite
+(`supported(env)` is False).
+"""
+import mujoco
+import numpy as np
+from robosuite.controllers.parts.arm.osc import OperationalSpaceController
+from robosuite.controllers.parts.gripper.simple_grip import SimpleGripController
+from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+
+
+def supported(env):
+    """True when `substep` reproduces robosuite's `robot.control` for this env's controllers."""
+    if len(env.robots) != 1 or not env.lite_physics:
+        return False
+    robot = env.robots[0]
+    parts = robot.composite_controller.part_controllers
+    if list(parts) != ["right", "right_gripper"] or not all(robot._enabled_parts.get(p, False) for p in parts):
+        return False
+    arm, grip = parts["right"], parts["right_gripper"]
+    return (type(arm) is OperationalSpaceController and type(grip) is SimpleGripController
+            and arm.input_type == "delta" and arm.input_ref_frame == "base" and arm.impedance_mode == "fixed"
+            and arm.uncoupling and arm.interpolator_pos is None and arm.interpolator_ori is None
+            and isinstance(arm.ref_name, str) and arm.lite_physics
+            and grip.interpolator is None and grip.use_action_scaling and grip.goal_qvel is not None)
+
+
+def as_index(index):
+    """A contiguous index list as a slice (the same elements, read without a copy), else an array."""
+    index = list(index)
+    if index == list(range(index[0], index[-1] + 1)):
+        return slice(index[0], index[-1] + 1)
+    return np.array(index)
+
+
+class Ids:
+    """The ids and index arrays one robot's substep needs, looked up once per loaded model."""
+
+    def __init__(self, env):
+        robot = env.robots[0]
+        self.arm = robot.composite_controller.part_controllers["right"]
+        self.grip = robot.composite_controller.part_controllers["right_gripper"]
+        m = env.sim.model
+        self.model = m._model
+        self.ref = m.site_name2id(self.arm.ref_name)
+        self.base = m.site_name2id(f"{self.arm.naming_prefix}{self.arm.part_name}_center")
+        self.qvel, self.qpos = as_index(self.arm.qvel_index), as_index(self.arm.qpos_index)
+        self.qvel_list = list(self.arm.qvel_index)
+        self.grip_qpos, self.grip_qvel = as_index(self.grip.qpos_index), as_index(self.grip.qvel_index)
+        ctrl_range = np.stack([self.grip.actuator_min, self.grip.actuator_max], axis=-1)   # SimpleGrip's scaling
+        self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
+        self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
+        self.act = {p: robot._ref_actuators_indexes_dict[p] for p in ("right", "right_gripper")}
+        self.low = {p: m.actuator_ctrlrange[i, 0] for p, i in self.act.items()}
+        self.high = {p: m.actuator_ctrlrange[i, 1] for p, i in self.act.items()}
+
+
+def substep(env, ids):
+    """robosuite's `robot.control(action, policy_step=False)`: OSC torques and gripper command
+    from the arm's state now, clipped to the actuators' ranges and written to `ctrl`."""
+    d = env.sim.data._data
+    arm, grip, nv = ids.arm, ids.grip, ids.model.nv
+    # composite_controller.update_state(): the controller's origin is the arm's base site
+    arm.origin_pos = np.array(d.site_xpos[ids.base])
+    arm.origin_ori = np.array(d.site_xmat[ids.base].reshape([3, 3]))
+    # OSC.update(): reference site pose, velocity and Jacobians; joints; mass matrix
+    jacp, jacr = np.zeros((3, nv)), np.zeros((3, nv))
+    mujoco.mj_jacSite(ids.model, d, jacp, jacr, ids.ref)       # one call: robosuite makes four, same numbers
+    qvel = d.qvel
+    arm.ref_pos[:] = d.site_xpos[ids.ref]
+    arm.ref_ori_mat[:, :] = d.site_xmat[ids.ref].reshape([3, 3])
+    arm.ref_pos_vel[:] = np.dot(jacp, qvel)
+    arm.ref_ori_vel[:] = np.dot(jacr, qvel)
+    arm.J_pos[:, :] = jacp[:, ids.qvel]
+    arm.J_ori[:, :] = jacr[:, ids.qvel]
+    arm.J_full[:3], arm.J_full[3:] = arm.J_pos, arm.J_ori
+    arm.joint_pos = d.qpos[ids.qpos].copy()
+    arm.joint_vel = qvel[ids.qvel].copy()
+    mass = np.empty((nv, nv))
+    mujoco.mj_fullM(ids.model, mass, d.qM)
+    # robosuite's own indexing: its result's memory layout (not C order) decides which compiled
+    # kernel opspace_matrices runs, and with it the last bits of the torques
+    arm.mass_matrix = mass[ids.qvel_list, :][:, ids.qvel_list]
+    # OSC.run_controller(): F = kp e + kd (v_base - v), decoupled by Lambda, J^T F + gravity + nullspace
+    desired_pos = arm.origin_pos + np.dot(arm.origin_ori, arm.goal_pos)
+    ori_error = orientation_error(np.dot(arm.origin_ori, arm.goal_ori), arm.ref_ori_mat)
+    mujoco.mj_jacSite(ids.model, d, jacp, jacr, ids.base)     # the base site's (the arrays are reused)
+    force = (desired_pos - arm.ref_pos) * arm.kp[0:3] + -(arm.ref_pos_vel - np.dot(jacp, qvel)) * arm.kd[0:3]
+    torque = ori_error * arm.kp[3:6] + -(arm.ref_ori_vel - np.dot(jacr, qvel)) * arm.kd[3:6]
+    _, lambda_pos, lambda_ori, nullspace = opspace_matrices(arm.mass_matrix, arm.J_full, arm.J_pos, arm.J_ori)
+    wrench = np.concatenate([np.dot(lambda_pos, force), np.dot(lambda_ori, torque)])
+    arm.torques = np.dot(arm.J_full.T, wrench) + d.qfrc_bias[ids.qvel]
+    arm.torques += nullspace_torques(arm.mass_matrix, nullspace, arm.initial_joint, arm.joint_pos, arm.joint_vel)
+    arm.new_update = True
+    # SimpleGrip.run_controller(): the goal velocity mapped onto the actuators' range
+    grip.joint_pos = d.qpos[ids.grip_qpos].copy()
+    grip.joint_vel = qvel[ids.grip_qvel].copy()
+    grip.vels = ids.grip_bias + ids.grip_weight * np.array(grip.goal_qvel)
+    grip.new_update = True
+    # robot.control(): clip to the actuators' ranges
+    for part, applied in (("right", arm.torques), ("right_gripper", grip.vels)):
+        d.ctrl[ids.act[part]] = np.clip(applied, ids.low[part], ids.high[part])

@@ -1,0 +1,58 @@
+"""tasks/lean_control.py computes robosuite's controller substeps itself: the simulation must not
+change by a single bit. Two envs step side by side, one through robosuite's own path
+(`lean=False`), one through the lean one."""
+import numpy as np
+import pytest
+
+import tasks
+from tasks import lean_control
+
+
+def _pair(task):
+    Env, _ = tasks.get(task)
+    envs = [Env(use_camera_obs=False, lean=lean) for lean in (False, True)]
+    for e in envs:
+        e.rng = np.random.default_rng(7)
+        e.reset()
+    return envs
+
+
+@pytest.mark.parametrize("task", ["coffee", "kitchen"])
+def test_random_actions_bitwise_equal(task):
+    """Saturating random actions with gripper changes: state, controls and observations equal."""
+    envs = _pair(task)
+    rng = np.random.default_rng(1)
+    for t in range(40):
+        a = np.concatenate([rng.uniform(-1.2, 1.2, 6), [1.0 if (t // 8) % 2 else -1.0]])
+        (o0, r0, d0, _), (o1, r1, d1, _) = (e.step(a) for e in envs)
+        assert np.array_equal(envs[0].sim.get_state().flatten(), envs[1].sim.get_state().flatten()), t
+        assert np.array_equal(envs[0].sim.data.ctrl, envs[1].sim.data.ctrl), t
+        assert all(np.array_equal(o0[k], o1[k]) for k in o0), t
+        assert (r0, d0) == (r1, d1)
+    assert envs[1]._lean_ids is not None and envs[0]._lean_ids is None   # the lean path ran, the other did not
+    # the controller state robosuite reads at the next goal is the same too
+    a0, a1 = (e.robots[0].composite_controller.part_controllers["right"] for e in envs)
+    for k in ("ref_pos", "ref_ori_mat", "ref_pos_vel", "ref_ori_vel", "J_full", "joint_pos", "joint_vel",
+              "mass_matrix", "torques", "origin_pos", "origin_ori"):
+        assert np.array_equal(getattr(a0, k), getattr(a1, k)), k
+
+
+def test_scripted_demo_bitwise_equal(data):
+    """A whole scripted Coffee demo (grasps, contacts, the lid hinge) records the same states either way."""
+    (e0, e1) = _pair("coffee")
+    ep0, _ = data.run_episode("coffee", 3, env=e0)
+    ep1, _ = data.run_episode("coffee", 3, env=e1)
+    assert ep0["success"] and len(ep0["states"]) == len(ep1["states"])
+    assert np.array_equal(ep0["states"], ep1["states"]) and np.array_equal(ep0["actions"], ep1["actions"])
+
+
+def test_other_configurations_fall_back():
+    """A controller setup lean_control was not written for goes through robosuite."""
+    env = _pair("coffee")[1]
+    env.step(np.zeros(7))
+    assert lean_control.supported(env)
+    arm = env.robots[0].composite_controller.part_controllers["right"]
+    arm.uncoupling = False
+    assert not lean_control.supported(env)
+    env.step(np.zeros(7))
+    assert env._lean_ids is None
