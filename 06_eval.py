@@ -222,6 +222,7 @@ class ProgressMap:
             vectors = agent.demo_vectors()
         self.frames = torch.as_tensor(np.concatenate(list(vectors.values())))
         self.progress = np.concatenate([np.arange(len(v)) / max(len(v) - 1, 1) for v in vectors.values()])
+        self.frames_aug = augmented(self.frames)
 
     @staticmethod
     def _small(frames):   # (N, 84, 84, 3) in 0-255 or [0, 1] -> (N, 21*21*3) in [0, 1], 4x4 mean-pooled
@@ -232,7 +233,21 @@ class ProgressMap:
     def __call__(self, subgoals):
         """subgoals: (n_sub, D) states or (n_sub, C, 84, 84, 3) frames (agentview first) -> (n_sub,) progress."""
         q = torch.as_tensor(self._small(subgoals[:, 0].cpu().numpy()) if self.image else subgoals.cpu().float())
-        return self.progress[torch.cdist(q, self.frames).argmin(1).numpy()]
+        d = cdist_mm(q, self.frames_aug) if len(self.frames) > 25 else torch.cdist(q, self.frames)
+        return self.progress[d.argmin(1).numpy()]
+
+
+def augmented(frames):
+    """[y, 1, |y|^2]: the frames' half of torch.cdist's matrix-product form, built once."""
+    norm = frames.pow(2).sum(-1, keepdim=True)
+    return torch.cat([frames, torch.ones_like(norm), norm], -1)
+
+
+def cdist_mm(q, frames_aug):
+    """torch.cdist(q, y) as torch computes it for more than 25 rows, [-2x, |x|^2, 1] @ [y, 1, |y|^2]^T,
+    clamped and rooted: the same numbers bitwise (tested), without rebuilding y's half at every step."""
+    norm = q.pow(2).sum(-1, keepdim=True)
+    return torch.cat([q.mul(-2), norm, torch.ones_like(norm)], -1).matmul(frames_aug.mT).clamp_min_(0).sqrt_()
 
 
 def trial_seed(seed, i, draw=0):

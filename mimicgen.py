@@ -38,6 +38,7 @@ from typing import Literal, Optional
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+import artifacts
 import cli
 import tasks
 import teleop
@@ -411,10 +412,11 @@ def generate(args, exist_ok=False):
     eps = data.attempts(_worker, lambda i: (task, source, [args.seed, i, GEN_TAG], opts), args.n, args.workers,
                         args.max_attempts or 10 * args.n + 20, keep_failures=True, desc=f"generate {task}", tally=tally)
 
-    def record():
-        rate = tally["successes"] / max(tally["attempts"], 1)
+    def record():   # the source by name and content, not by path: the file's bytes (which records key on)
+        rate = tally["successes"] / max(tally["attempts"], 1)           # must not depend on the folder it was made in
         print(f"generation success rate {tally['successes']}/{tally['attempts']} = {rate:.3f}")
-        return {"mimicgen": json.dumps({**tally, "success_rate": rate, "source": os.path.abspath(source),
+        return {"mimicgen": json.dumps({**tally, "success_rate": rate, "source": os.path.basename(source),
+                                        "source_fingerprint": artifacts.fingerprint(source),
                                         "source_demos": names, "seed": args.seed, **opts})}
 
     return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok, record)

@@ -91,6 +91,22 @@ def test_rows_of_other_settings_are_named_by_what_differs():
                     ("coffee", "state", "course", "h2"): " [train_latent=prior]"}          # threading has one row
 
 
+@pytest.mark.parametrize("dim", [45, 1323])       # a state vector; a 4x4-pooled 84x84 frame
+def test_nearest_frame_distances_are_torch_cdist_bitwise(dim):
+    """ProgressMap's distances (cdist_mm, the frames' half built once) equal torch.cdist's, bit for bit."""
+    import torch
+    g = torch.Generator().manual_seed(dim)
+    frames = torch.rand(3000, dim, generator=g) * 4 - 2
+    aug = evaluation.augmented(frames)
+    for scale in (0.01, 1.0, 10.0):
+        for n in (1, 2):
+            q = torch.randn(n, dim, generator=g) * scale
+            assert torch.equal(evaluation.cdist_mm(q, aug), torch.cdist(q, frames))
+    q = frames[[5, 2999]].clone()               # queries that are frames: distance 0, the same index
+    assert torch.equal(evaluation.cdist_mm(q, aug), torch.cdist(q, frames))
+    assert evaluation.cdist_mm(q, aug).argmin(1).tolist() == [5, 2999]
+
+
 def test_fluctuation_count_by_hand():
     # progress 0.1 0.3 0.15 0.2 0.05: drops of 0.15 (t=2) and 0.15 (t=4) exceed eta = 0.1
     assert evaluation.fluctuations([0.1, 0.3, 0.15, 0.2, 0.05], eta=0.1) == 2

@@ -1,10 +1,12 @@
 """mimicgen.py: the object-centric pose transform against hand-built rigid motions and a round
 trip; interpolation; MimicGen's segmentation on hand-made signals."""
 import json
+import os
 
 import numpy as np
 import pytest
 
+import artifacts
 import mimicgen
 
 
@@ -208,6 +210,8 @@ def test_generated_file_keeps_the_layout_and_records_provenance(data, generated,
         record = json.loads(f["data"].attrs["mimicgen"])
         assert record["successes"] == 2 and record["attempts"] == 2 + len(m["failed"])
         assert record["success_rate"] == pytest.approx(2 / record["attempts"])
+        assert record["source"] == os.path.basename(coffee_file[0])
+        assert record["source_fingerprint"] == artifacts.fingerprint(coffee_file[0])
         assert set(f["data"].attrs) == set(c["data"].attrs) | {"mimicgen"}
         assert set(data.load_demos(path, [], "all")) == set(m["train"] + m["valid"])   # failures never load
         for name in m["train"] + m["valid"] + m["failed"]:
@@ -256,6 +260,8 @@ def test_generated_file_does_not_depend_on_the_worker_count(data, generated):
             for k in ("actions", "states", "src_demo_labels"):
                 np.testing.assert_array_equal(a["data"][name][k][()], b["data"][name][k][()])
         assert json.loads(a["data"].attrs["mimicgen"])["attempts"] == json.loads(b["data"].attrs["mimicgen"])["attempts"]
+    # byte for byte, though made in two folders: a fresh clone anywhere makes the file its records key on
+    assert artifacts.fingerprint(generated[1]) == artifacts.fingerprint(generated[2])
 
 
 def test_a_source_file_of_another_task_is_refused_in_one_sentence(data, coffee_file):
