@@ -159,7 +159,7 @@ class Agent:
             m.to(device).eval()
         self.subgoal = None
 
-    def _inputs(self, obs):
+    def inputs(self, obs):
         """(the planner's s_t, the policy's observation) from an env observation."""
         if self.mode == "features":   # both cameras through the frozen encoder, as the cached features were made
             frames = torch.as_tensor(np.stack([obs[k] for k in data.IMAGE_KEYS])[None], device=self.device)
@@ -183,13 +183,13 @@ class Agent:
         return {n: data.obs_vector({vip.FEATURES: feats[n]}, self.stats, [vip.FEATURES]) for n in demos}
 
     def reset(self, goal_obs):
-        self.g, _ = self._inputs(goal_obs)
+        self.g, _ = self.inputs(goal_obs)
         self.models["policy"].reset()
         self.subgoal = None
 
     @torch.inference_mode()
     def act(self, obs):
-        s, pol_obs = self._inputs(obs)
+        s, pol_obs = self.inputs(obs)
         if self.models["planner"] is not None:
             l, self.subgoal = self.models["planner"].plan(s[None], self.g[None], self.sample, self.decode)
             cond = l[0]                                                      # l_t from the prior

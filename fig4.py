@@ -131,7 +131,7 @@ def panels(agent, demo, t, decode):
     ob = lambda k: {key: v[k] for key, v in demo["obs"].items()}
     T = len(demo["actions"])
     agent.reset(ob(T - 1))                                       # the goal: the demo's last stored frame
-    x, _ = agent._inputs(ob(t))
+    x, _ = agent.inputs(ob(t))
     _, pred = agent.models["planner"].plan(x[None], agent.g[None])   # (1, n_sub, C dim), normalised
     st = agent.stats[vip.FEATURES]
     raw = lambda v: np.asarray(v, np.float32) * st["std"] + st["mean"]
@@ -139,7 +139,7 @@ def panels(agent, demo, t, decode):
     out = []
     for j, part in enumerate(agent.parts):
         real = demo["obs"][vip.CAMERA][idx[j]]
-        real_f = raw(agent._inputs(ob(idx[j]))[0].numpy())
+        real_f = raw(agent.inputs(ob(idx[j]))[0].numpy())
         out += [(f"{part}: real g(s_t) = frame {idx[j]}", real / 255.0),
                 (f"{part}: inverted real features", decode(real_f)),
                 (f"{part}: predicted (decoded)", decode(raw(pred[0, j].numpy())))]

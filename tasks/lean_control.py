@@ -62,6 +62,8 @@ class Ids:
         self.base = m.site_name2id(f"{self.arm.naming_prefix}{self.arm.part_name}_center")
         self.qvel, self.qpos = as_index(self.arm.qvel_index), as_index(self.arm.qpos_index)
         self.qvel_list = list(self.arm.qvel_index)
+        nv = self.model.nv
+        self.jacp, self.jacr, self.mass = np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((nv, nv))   # overwritten whole
         self.grip_qpos, self.grip_qvel = as_index(self.grip.qpos_index), as_index(self.grip.qvel_index)
         ctrl_range = np.stack([self.grip.actuator_min, self.grip.actuator_max], axis=-1)   # SimpleGrip's scaling
         self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
@@ -75,12 +77,12 @@ def substep(env, ids):
     """robosuite's `robot.control(action, policy_step=False)`: OSC torques and gripper command
     from the arm's state now, clipped to the actuators' ranges and written to `ctrl`."""
     d = env.sim.data._data
-    arm, grip, nv = ids.arm, ids.grip, ids.model.nv
+    arm, grip = ids.arm, ids.grip
     # composite_controller.update_state(): the controller's origin is the arm's base site
     arm.origin_pos = np.array(d.site_xpos[ids.base])
     arm.origin_ori = np.array(d.site_xmat[ids.base].reshape([3, 3]))
     # OSC.update(): reference site pose, velocity and Jacobians; joints; mass matrix
-    jacp, jacr = np.zeros((3, nv)), np.zeros((3, nv))
+    jacp, jacr = ids.jacp, ids.jacr
     mujoco.mj_jacSite(ids.model, d, jacp, jacr, ids.ref)       # one call: robosuite makes four, same numbers
     qvel = d.qvel
     arm.ref_pos[:] = d.site_xpos[ids.ref]
@@ -92,7 +94,7 @@ def substep(env, ids):
     arm.J_full[:3], arm.J_full[3:] = arm.J_pos, arm.J_ori
     arm.joint_pos = d.qpos[ids.qpos].copy()
     arm.joint_vel = qvel[ids.qvel].copy()
-    mass = np.empty((nv, nv))
+    mass = ids.mass
     mujoco.mj_fullM(ids.model, mass, d.qM)
     # robosuite's own indexing: its result's memory layout (not C order) decides which compiled
     # kernel opspace_matrices runs, and with it the last bits of the torques
@@ -115,4 +117,4 @@ def substep(env, ids):
     grip.new_update = True
     # robot.control(): clip to the actuators' ranges
     for part, applied in (("right", arm.torques), ("right_gripper", grip.vels)):
-        d.ctrl[ids.act[part]] = np.clip(applied, ids.low[part], ids.high[part])
+        d.ctrl[ids.act[part]] = np.minimum(np.maximum(applied, ids.low[part]), ids.high[part])   # np.clip's numbers

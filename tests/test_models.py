@@ -296,7 +296,7 @@ def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_the
     ag = evaluation.Agent(ckpt)
     assert ag.mode == "features" and not ag.image
     o = {k: v[7] for k, v in eps[0]["obs"].items()}
-    x, pol_obs = ag._inputs(o)
+    x, pol_obs = ag.inputs(o)
     st = ag.stats[vip.FEATURES]
     np.testing.assert_allclose(x.numpy(), (cache[sorted(cache)[0]][7] - st["mean"]) / st["std"], rtol=1e-4, atol=1e-4)
     assert pol_obs.shape == (2 * 32 + 9,)                                    # features, then proprio (eef pos, quat, gripper)
