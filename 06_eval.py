@@ -31,8 +31,8 @@ Run
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py, claims.py (videos.py for --video,
-raysweep.py for --backend ray); imported by 07.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py, claims.py, trial_goals.py
+(table1.py for `table`, videos.py for --video, raysweep.py for --backend ray); imported by 07.
 """
 import contextlib
 import dataclasses
@@ -52,6 +52,7 @@ import artifacts
 import claims
 import cli
 import mimicgen
+import trial_goals
 import vip
 
 data = importlib.import_module("01_data")
@@ -261,34 +262,45 @@ def initial_state(env, seed, i, draw=0):
     return env.reset()
 
 
-def trial_goal(env, task, seed, i, expert_env=None):
+def trial_goal(env, task, seed, i, expert_env=None, goals=None):
     """Trial (seed, i)'s goal and draw: the last stored frame of the expert's episode, recorded as a
     demo is (01's run_episode), the frame a training goal is (docs/evaluation.md). A failed expert
     run is replaced by the next draw (1, 2, ...); deterministic in (seed, i). With `expert_env` (the
     task without cameras) the expert runs unrendered and only its last stored state is rendered, in
-    `env`: the same observation (a pure function of the state, tasks/base.py), a few times faster."""
+    `env`: the same observation (a pure function of the state, tasks/base.py), a few times faster.
+    `goals` (trial_goals.Store) keeps each trial's draw, state and low-dim goal for the task's next cell."""
+    hit = goals.get(seed, i) if goals else None
     runner = expert_env or env
+    draw, state, last = hit or expert_final(runner, task, seed, i)
+    low = {k: v for k, v in last.items() if k not in data.IMAGE_KEYS}
+    if goals and not hit:
+        goals.put(seed, i, draw, state, low)
+    if not env.use_camera_obs or (runner is env and not hit):
+        return last, draw                             # the expert's last stored frame itself
+    initial_state(env, seed, i, draw)                 # the same scene in `env`, then the goal's state, rendered
+    obs = data.reset_to(env, state)
+    return {k: obs[k] for k in [*low, *data.IMAGE_KEYS] if k in obs}, draw
+
+
+def expert_final(runner, task, seed, i):
+    """(draw, last stored state, last stored observation) of the expert's first successful draw."""
     horizon, runner.horizon = runner.horizon, type(runner).horizon_default   # the expert has the task's horizon
     try:
         for draw in range(MAX_DRAWS):
             ep, _ = data.run_episode(task, trial_seed(seed, i, draw), images=runner.use_camera_obs,
                                      camera_size=runner.camera_heights[0], env=runner)
-            if ep["success"] and runner is env:
-                return {k: v[-1] for k, v in ep["obs"].items()}, draw
-            if ep["success"]:            # the same scene in `env`, then the expert's last stored state
-                initial_state(env, seed, i, draw)
-                obs = data.reset_to(env, ep["states"][-1])
-                return {k: obs[k] for k in [*ep["obs"], *data.IMAGE_KEYS] if k in obs}, draw
+            if ep["success"]:
+                return draw, ep["states"][-1], {k: v[-1] for k, v in ep["obs"].items()}
     finally:
         runner.horizon = horizon
     raise RuntimeError(f"the scripted expert failed {MAX_DRAWS} draws in a row for trial ({seed}, {i}); "
                        f"check the task's expert with bench/expert_success.py.")
 
 
-def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None):
+def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None, goals=None):
     """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (videos.py)."""
     # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
-    goal_obs, draw = trial_goal(env, task, seed, i, expert_env)
+    goal_obs, draw = trial_goal(env, task, seed, i, expert_env, goals)
     # restart from the same state and let the agent act
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
@@ -332,12 +344,18 @@ def _init_worker(ckpt, task, eta, horizon, sample):
     image = agent.args.obs == "image"
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
               expert_env=Env(use_camera_obs=False) if image else None,   # image trials: the expert unrendered
-              pm=ProgressMap(agent) if agent.models["planner"] else None)
+              pm=ProgressMap(agent) if agent.models["planner"] else None, goals=trial_goals.Store(task, goal_code()))
+
+
+def goal_code():
+    """What a trial's goal depends on, hashed (trial_goals.py): a change to any of it is a new goal store."""
+    return trial_goals.code_digest([data.run_episode, data.Recorder, data.reset_to, trial_seed, initial_state,
+                                    trial_goal, expert_final], (SEED_TAG, MAX_DRAWS))
 
 
 def _run(job):
     seed, i = job
-    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"], expert_env=_W["expert_env"])
+    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"], expert_env=_W["expert_env"], goals=_W["goals"])
     r["fluctuations"] = fluctuations(r["progress"], _W["eta"]) if r["progress"] else 0
     return r
 
@@ -423,57 +441,8 @@ def sweep(args):
 
 
 def table(args):
-    """Table I from the records: a row per task, obs, scale and settings (success mean ± std over
-    seeds), the expert's success per row, and an average row per modality, scale and protocol
-    (mean ± std over tasks, as the paper's), over the tasks that every column has."""
-    cells = load_cells(args.results)
-    if not cells:
-        raise UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
-    groups, protocol, settings = {}, {}, {}
-    for c in cells:   # a row per task, obs, scale and settings: records of other settings never mix
-        outcome = {k: v for k, v in c.get("outcome", {}).items() if k != "policy"}
-        row = (c["task"], c["obs"], c["scale"], cli.digest(outcome, 6))
-        groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
-        # the settings but the task's own (its name, its dataset): rows that average together
-        settings[row] = {**{k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")},
-                         "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
-        protocol[row] = cli.digest(settings[row], 6)
-    tags = claims.variant_tags(settings)
-    name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
-    cols = [p for p in subgoals.POLICIES if any(p in g for g in groups.values())]
-    lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
-    rows = sorted(groups)
-    grid = np.full((len(rows), len(cols)), np.nan)
-    for r, row in enumerate(rows):
-        per = groups[row]
-        stats = [summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
-        grid[r] = [m for m, _ in stats]
-        expert = expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
-        lines.append(f"| {name(*row)} | {row[1]} | " + claims.marked(stats) + f" | {expert:.2f} |")
-    averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
-    avg_tags = claims.variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
-    said = ["Claims (claims.py), for each average row (C4 on all of its rows' rollouts):"]
-    for obs, scale, proto in averages:
-        members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
-        present = [j for j in range(len(cols)) if np.isfinite(grid[members, j]).any()]
-        common = [r for r in members if np.isfinite(grid[r, present]).all()]   # tasks every column has
-        tag = avg_tags.get(("average", obs, scale, proto), "")
-        label = f"average ({scale}{tag}, {len(common)} of {len(members)} tasks)"
-        stats = [(grid[common, j].mean(), grid[common, j].std()) if common and j in present else (np.nan, 0.0)
-                 for j in range(len(cols))]
-        lines.append(f"| {label} | {obs} | " + (claims.marked(stats) if common else " | ".join(["n/a"] * len(cols))) + " | |")
-        what = f"{obs}, {scale}{tag}, {len(common)} task{'s' * (len(common) != 1)}"
-        said += claims.success_claims(what, {cols[j]: [groups[rows[r]][cols[j]] for r in common] for j in present})
-        said.append(f"- C4 ({obs}, {scale}{tag}, all {len(members)} tasks): " + claims.fluctuation_summary(
-            [rec for r in members for recs in groups[rows[r]].values() for rec in recs]))
-    text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n"
-    os.makedirs(args.results, exist_ok=True)
-    with open(os.path.join(args.results, "table.md"), "w") as f:
-        f.write(text)
-    artifacts.heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], os.path.join(args.results, "table.png"),
-                      "success rate (Table I layout)")
-    print(text)
-    return text
+    """Table I from the records (Markdown + heat-map PNG), its average rows and the claims: table1.py."""
+    return importlib.import_module("table1").table(args, sys.modules[__name__])
 
 
 def write_videos(args, ckpt):   # --video N: N rollout videos, drawn by videos.py

@@ -206,7 +206,32 @@ def test_trial_goal_is_a_demo_goal_and_failed_draws_are_redrawn(data, monkeypatc
 
 
 @pytest.mark.slow
-def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(data):
+def test_stored_goals_are_the_computed_ones(tiny_run, data, tmp_path, monkeypatch):
+    """trial_goals.Store: a trial's goal comes back from the store bitwise, with no expert run, and a
+    rollout from a stored goal is the same rollout; a damaged file is recomputed; other code, another folder."""
+    import tasks
+    import trial_goals
+    Env, _ = tasks.get("coffee")
+    store = trial_goals.Store("coffee", evaluation.goal_code(), root=str(tmp_path))
+    direct, d0 = evaluation.trial_goal(Env(), "coffee", 0, 1)
+    first, d1 = evaluation.trial_goal(Env(), "coffee", 0, 1, goals=store)       # computed, then stored
+    agent = evaluation.Agent(tiny_run)
+    r_plain = evaluation.rollout(Env(horizon=30), "coffee", agent, 0, 1)
+    monkeypatch.setattr(evaluation.data, "run_episode", lambda *a, **k: pytest.fail("the expert ran"))
+    again, d2 = evaluation.trial_goal(Env(), "coffee", 0, 1, goals=store)       # from the store
+    assert d0 == d1 == d2 and set(direct) == set(first) == set(again)
+    for k in direct:
+        assert np.array_equal(direct[k], first[k]) and np.array_equal(direct[k], again[k]), k
+    assert evaluation.rollout(Env(horizon=30), "coffee", agent, 0, 1, goals=store) == r_plain
+    with open(store._path(0, 1), "wb") as f:                                     # damaged: not trusted
+        f.write(b"not an npz")
+    assert store.get(0, 1) is None
+    other = trial_goals.Store("coffee", trial_goals.code_digest([evaluation.trial_seed], (0,)), root=str(tmp_path))
+    assert other.dir != store.dir and other.get(0, 1) is None
+
+
+@pytest.mark.slow
+def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(data, tmp_path):
     """An image trial's expert may run without cameras, its last stored state then rendered: every
     key of the goal observation, both cameras' frames included, is the one the rendered run stores;
     the env is left at the trial's initial scene for the rollout's own restart."""
@@ -219,3 +244,11 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
     for k in slow:
         np.testing.assert_allclose(fast[k], slow[k], atol=1e-9, err_msg=k)
     assert plain.horizon == Env.horizon_default
+    # a goal stored by a state cell's trial, rendered for an image cell: the unrendered path's goal, bit for bit
+    import trial_goals
+    store = trial_goals.Store("coffee", evaluation.goal_code(), root=str(tmp_path))
+    evaluation.trial_goal(plain, "coffee", 0, 1, goals=store)
+    stored, d_stored = evaluation.trial_goal(env, "coffee", 0, 1, goals=store)
+    assert d_stored == d_fast and set(stored) == set(fast)
+    for k in fast:
+        assert np.array_equal(stored[k], fast[k]), k

@@ -1,0 +1,72 @@
+"""Table I from the result records: `python 06_eval.py table` (06_eval.table calls this).
+
+A row per task, observation, scale and settings, as "success mean ± std over seeds" with the
+paper's marks (bold best, "(worst)"), and the expert's success per row. An average row per
+modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
+column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py). Written to
+results/table.md and a heat-map, results/table.png. The evaluation itself (the records'
+meaning, their summaries) is 06_eval.py's; `ev` below is that module.
+
+Imports artifacts.py, claims.py, cli.py; imported by 06_eval.py when it makes the table.
+"""
+import os
+
+import numpy as np
+
+import artifacts
+import claims
+import cli
+
+
+def table(args, ev):
+    """Table I from the records: a row per task, obs, scale and settings (success mean ± std over
+    seeds), the expert's success per row, and an average row per modality, scale and protocol
+    (mean ± std over tasks, as the paper's), over the tasks that every column has."""
+    cells = ev.load_cells(args.results)
+    if not cells:
+        raise ev.UserError(f"no results in {args.results}/cells; run `python 06_eval.py --policy pds-l1` first.")
+    groups, protocol, settings = {}, {}, {}
+    for c in cells:   # a row per task, obs, scale and settings: records of other settings never mix
+        outcome = {k: v for k, v in c.get("outcome", {}).items() if k != "policy"}
+        row = (c["task"], c["obs"], c["scale"], cli.digest(outcome, 6))
+        groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
+        # the settings but the task's own (its name, its dataset): rows that average together
+        settings[row] = {**{k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")},
+                         "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
+        protocol[row] = cli.digest(settings[row], 6)
+    tags = claims.variant_tags(settings)
+    name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
+    cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
+    lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
+    rows = sorted(groups)
+    grid = np.full((len(rows), len(cols)), np.nan)
+    for r, row in enumerate(rows):
+        per = groups[row]
+        stats = [ev.summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
+        grid[r] = [m for m, _ in stats]
+        expert = ev.expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
+        lines.append(f"| {name(*row)} | {row[1]} | " + claims.marked(stats) + f" | {expert:.2f} |")
+    averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
+    avg_tags = claims.variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
+    said = ["Claims (claims.py), for each average row (C4 on all of its rows' rollouts):"]
+    for obs, scale, proto in averages:
+        members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
+        present = [j for j in range(len(cols)) if np.isfinite(grid[members, j]).any()]
+        common = [r for r in members if np.isfinite(grid[r, present]).all()]   # tasks every column has
+        tag = avg_tags.get(("average", obs, scale, proto), "")
+        label = f"average ({scale}{tag}, {len(common)} of {len(members)} tasks)"
+        stats = [(grid[common, j].mean(), grid[common, j].std()) if common and j in present else (np.nan, 0.0)
+                 for j in range(len(cols))]
+        lines.append(f"| {label} | {obs} | " + (claims.marked(stats) if common else " | ".join(["n/a"] * len(cols))) + " | |")
+        what = f"{obs}, {scale}{tag}, {len(common)} task{'s' * (len(common) != 1)}"
+        said += claims.success_claims(what, {cols[j]: [groups[rows[r]][cols[j]] for r in common] for j in present})
+        said.append(f"- C4 ({obs}, {scale}{tag}, all {len(members)} tasks): " + claims.fluctuation_summary(
+            [rec for r in members for recs in groups[rows[r]].values() for rec in recs]))
+    text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n"
+    os.makedirs(args.results, exist_ok=True)
+    with open(os.path.join(args.results, "table.md"), "w") as f:
+        f.write(text)
+    artifacts.heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], os.path.join(args.results, "table.png"),
+                      "success rate (Table I layout)")
+    print(text)
+    return text
