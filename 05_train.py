@@ -133,14 +133,11 @@ TRAIN_LATENTS = cvae.LATENTS[:3]    # posterior, detached, prior ("mode" is the 
 
 def resolve(args):
     """Names made canonical (paper spellings, MimicGen env names), once, where a user gives them."""
-    if args.obs not in ("state", "image"):
-        raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
-    if args.demos_from not in ("generated", "scripted"):
-        raise UserError(f"unknown --demos-from {args.demos_from!r}; choose generated or scripted.")
-    if args.image_encoder not in ("joint", "frozen"):
-        raise UserError(f"unknown --image-encoder {args.image_encoder!r}; choose joint or frozen.")
-    if args.train_latent not in TRAIN_LATENTS:
-        raise UserError(f"unknown --train-latent {args.train_latent!r}; choose one of: {', '.join(TRAIN_LATENTS)}.")
+    for flag, value, choices in (("--obs", args.obs, ("state", "image")), ("--demos-from", args.demos_from, ("generated", "scripted")),
+                                 ("--image-encoder", args.image_encoder, ("joint", "frozen")),
+                                 ("--train-latent", args.train_latent, TRAIN_LATENTS)):
+        if value not in choices:
+            raise UserError(f"unknown {flag} {value!r}; choose one of: {', '.join(choices)}.")
     return dataclasses.replace(args, task=tasks.resolve(args.task), policy=subgoals.canonical(args.policy))
 
 
@@ -191,9 +188,10 @@ def prepare(args):
 
 
 # ============================================================================ 3. Training arrays
-def load_arrays(args, split="train", stats=None):
+def load_arrays(args, split="train", stats=None, feats=None):
     """Flat (N, ...) arrays over a split's steps: x (the planner's normalised vector: low-dim obs, or
-    frozen features), proprio, frames, actions, sub_rows (N, n_sub) and goal_row (N,), plus the window index."""
+    frozen features), proprio, frames, actions, sub_rows (N, n_sub) and goal_row (N,), plus the window index.
+    feats: the features mode's {demo: features} when the caller has read them already."""
     image, features = mode(args) == "image", mode(args) == "features"
     keys = data.LOW_DIM_KEYS + (data.IMAGE_KEYS if image else [])
     demos = data.load_demos(args.dataset, keys, split)
@@ -201,7 +199,7 @@ def load_arrays(args, split="train", stats=None):
         return None, stats
     vec = [vip.FEATURES] if features else data.LOW_DIM_KEYS              # what x holds
     if features:   # DEVIATION (course image mode): both cameras' frames as the frozen VIP encoder's features
-        feats = vip.features(args.dataset, vip.load_weights(vip.weights_path(args.dataset))[0], args.device)
+        feats = feats or vip.features(args.dataset, vip.load_weights(vip.weights_path(args.dataset))[0], args.device)
         for n, d in demos.items():
             d["obs"][vip.FEATURES] = feats[n]                                # (T, C F)
     labels = subgoals.load_labels(args.dataset, subgoals.parts(args.policy))   # (T, n_sub) per demo
@@ -392,20 +390,22 @@ def train_locked(args, ckpt_path, csv_path):
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    train_set, stats = load_arrays(args, "train")
-    valid, _ = load_arrays(args, "valid", stats)
     image = mode(args)                  # state | image | features
+    vip_path = vip.weights_path(args.dataset)
+    weights = vip.load_weights(vip_path)[0] if image == "features" else None     # read once, used twice
+    feats = vip.features(args.dataset, weights, args.device) if weights is not None else None
+    train_set, stats = load_arrays(args, "train", feats=feats)
+    valid, _ = load_arrays(args, "valid", stats, feats)
     # DEVIATION (features mode): the state batch, since a step costs a state step (the image batch is 16)
     batch_size = args.image_batch if image == "image" else args.batch
     dims = data_dims(train_set)
     models = build_models(args, dims)
-    vip_path = vip.weights_path(args.dataset)
     if image == "image" and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
         # Sec. IV-B: the shared encoder starts from the VIP-trained one (vip.py, trained when labelling)
         models["planner"].encoder.frame.load_state_dict(vip.load_weights(vip_path)[0])
         print(f"planner image encoder initialised from {vip_path}")
     if image == "features" and ck is None:   # the encoder the cached features came from, kept for rollouts
-        models["frames"].frame.load_state_dict(vip.load_weights(vip_path)[0])
+        models["frames"].frame.load_state_dict(weights)
     for m in built(models):
         m.to(args.device).train()
     opts = {"main": torch.optim.Adam(trainable(models), lr=args.lr)}
