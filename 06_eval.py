@@ -24,7 +24,7 @@ Sections
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: generate the data, label, train, evaluate
-  -> pds-l1  coffee  state  success 0.75 +- 0.07  (3 seeds x 20 rollouts; ...)   about 10 min on 2 cores, fresh clone
+  -> pds-l1  coffee  state  success 0.75 +- 0.07  (3 seeds x 20 rollouts; ...)   8-9 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
   python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (raysweep.py)
   python 06_eval.py table                # results/table.md, results/table.png
