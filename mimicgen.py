@@ -188,6 +188,14 @@ SUBTASKS = {
 # Stack, where the object's pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at
 # random, and 1-3 with the push carried in the box's frame (docs/mimicgen.md).
 SELECTION = {"push1": "nearest", "push2": "nearest"}
+# Default source demos. teleop.py's operator model makes them, except on the two long tasks where
+# it finished none of its attempts within the 800-step horizon (docs/mimicgen.md, "Where the long
+# tasks' sources fail"). CoffeePreparation's scripted expert alone takes 599-676 of the 800 steps,
+# so no operator slower than the expert fits. Kitchen's operator drags the pot after letting go
+# of the bread, which is not a matter of pace. The model stays as fixed before any measurement.
+# DEVIATION: those two tasks generate from 10 of the scripted expert's demos (01's `collect`,
+# MimicGen's action noise 0.05); Table I marks their rows "(scripted sources)".
+SCRIPTED_SOURCES = ("kitchen", "coffee_preparation")
 
 
 def body_pose(env, body):
@@ -403,7 +411,7 @@ def generate(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
     source = args.source or os.path.join(os.path.dirname(out), f"{task}_source.hdf5")    # beside the output
     if not args.source and not os.path.exists(source):      # the default source: 10 demos of teleop.py's operator
-        teleop.collect_sources(teleop.Args(task=task, workers=args.workers, out=source), exist_ok=True)
+        make_sources(task, source, args.workers)
     names = [s["name"] for s in load_sources(source, task)]        # a bad source fails here, not in a worker
     opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",
                                           "camera_size")}
@@ -420,6 +428,13 @@ def generate(args, exist_ok=False):
                                         "source_demos": names, "seed": args.seed, **opts})}
 
     return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok, record)
+
+
+def make_sources(task, out, workers=1, n=10):
+    """A task's default source demos: the teleoperator model's, or the scripted expert's (SCRIPTED_SOURCES)."""
+    if task in SCRIPTED_SOURCES:
+        return _data().collect(_data().Args(task=task, n=n, workers=workers, valid_frac=0.0, out=out), exist_ok=True)
+    return teleop.collect_sources(teleop.Args(task=task, n=n, workers=workers, out=out), exist_ok=True)
 
 
 def make(demos_from, **fields):

@@ -35,7 +35,9 @@ def table(args, ev):
                          "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
         protocol[row] = cli.digest(settings[row], 6)
     tags = claims.variant_tags(settings)
-    name = lambda t, o, sc, v: f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
+    name = lambda t, o, sc, v: (f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
+                                + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # mimicgen.py
+                                   and settings[(t, o, sc, v)]["data"] == "generated" else ""))
     cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
     rows = sorted(groups)

@@ -291,3 +291,19 @@ def test_training_generates_a_missing_dataset_by_default(tmp_path, monkeypatch):
     assert made == [("generated", "coffee", 100, "data/coffee.hdf5"), ("scripted", "coffee", 100, "data/coffee_scripted.hdf5")]
     with pytest.raises(training.UserError, match="unknown --demos-from"):
         training.resolve(training.at_scale("course", demos_from="human"))
+
+
+def test_the_long_tasks_generate_from_scripted_sources_by_default(monkeypatch):
+    """Kitchen's and CoffeePreparation's default sources are the scripted expert's 10 demos (the
+    operator model fits neither horizon); every other task's are the operator model's."""
+    data, made = mimicgen._data(), []
+    monkeypatch.setattr(data, "collect", lambda a, exist_ok=False: made.append(("scripted", a.task, a.n, a.noise,
+                                                                                 a.valid_frac, a.out)))
+    monkeypatch.setattr(mimicgen.teleop, "collect_sources", lambda a, exist_ok=False: made.append(
+        ("teleoperated", a.task, a.n, a.out)))
+    for task in ("coffee", "kitchen", "coffee_preparation", "hammer_cleanup"):
+        mimicgen.make_sources(task, f"data/{task}_source.hdf5")
+    assert made == [("teleoperated", "coffee", 10, "data/coffee_source.hdf5"),
+                    ("scripted", "kitchen", 10, 0.05, 0.0, "data/kitchen_source.hdf5"),
+                    ("scripted", "coffee_preparation", 10, 0.05, 0.0, "data/coffee_preparation_source.hdf5"),
+                    ("teleoperated", "hammer_cleanup", 10, "data/hammer_cleanup_source.hdf5")]
