@@ -289,8 +289,7 @@ class Recorder:
 
 
 def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None, operator=None):
-    """Run the task's scripted expert (driven by `operator(expert, rng)` if given: teleop.py) once from
-    the initial state that `seed` (an int or a list of ints) draws. 06_eval.py makes its goals with it too."""
+    """The task's scripted expert (driven by `operator`: teleop.py) once from the state `seed` (int or ints) draws."""
     Env, Expert = tasks.get(task)
     if env is None:
         env = Env(use_camera_obs=images, camera_size=camera_size)
@@ -306,13 +305,15 @@ def run_episode(task, seed, images=False, camera_size=84, noise=0.05, env=None, 
     return rec.episode(seed=[*seed, 0]), env
 
 
-_WORKER = {}
+_WORKER = {}   # a worker process's env, and the (task, images, camera size) it was built for
 
 
-def _worker_episode(job):
-    """Worker process entry: one episode; the env is built once per process."""
+def _worker_episode(job, operator=None):
+    """Worker process entry: one episode; the env is built once per process and task (teleop.py's too)."""
     task, seed, images, camera_size, noise = job
-    ep, _WORKER["env"] = run_episode(task, seed, images, camera_size, noise, env=_WORKER.get("env"))
+    key, env = (task, images, camera_size), _WORKER.get("env")
+    ep, env = run_episode(task, seed, images, camera_size, noise, env if _WORKER.get("key") == key else None, operator)
+    _WORKER.update(key=key, env=env)
     return ep
 
 
@@ -387,8 +388,7 @@ def state_features(demos, keys=("robot0_eef_pos", "object")):
 
 
 def obs_vector(obs, stats, keys):
-    """Normalised low-dim observation, keys concatenated: (..., D) float32. The state that
-    the planner conditions on (s_t, g) and the policy reads, in training and at rollout."""
+    """Normalised low-dim obs, keys concatenated, (..., D) float32: the planner's s_t, g and the policy's input."""
     parts = [(np.asarray(obs[k], np.float32) - stats[k]["mean"]) / stats[k]["std"] for k in keys]
     return np.concatenate(parts, -1).astype(np.float32)
 

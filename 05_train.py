@@ -31,10 +31,10 @@ Run
 
 Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 04_policy.py; imported by 06_eval.py.
 """
+import contextlib
 import dataclasses
 import importlib
 import os
-import signal
 import time
 from dataclasses import dataclass, field
 
@@ -142,8 +142,7 @@ def resolve(args):
 
 
 def mode(args):
-    """What the networks see: state vectors; image frames (the encoders trained jointly); or
-    features, both cameras' frames through the frozen VIP encoder (docs/models.md, course image mode)."""
+    """What the networks see: state; image frames (encoders trained jointly); features (frozen VIP, docs/models.md)."""
     return "state" if args.obs == "state" else "image" if args.image_encoder == "joint" else "features"
 
 
@@ -188,21 +187,26 @@ def prepare(args):
 
 
 # ============================================================================ 3. Training arrays
-def load_arrays(args, split="train", stats=None, feats=None):
-    """Flat (N, ...) arrays over a split's steps: x (the planner's normalised vector: low-dim obs, or
-    frozen features), proprio, frames, actions, sub_rows (N, n_sub) and goal_row (N,), plus the window index.
-    feats: the features mode's {demo: features} when the caller has read them already."""
+def load_split(args, split="train", feats=None, dataset=None):
+    """A split's demos (obs, actions) and their subgoal labels, {demo: (T, n_sub)}; the features mode's
+    demos hold both cameras' frozen features (feats: {demo: features}, when the caller has read them)."""
+    image, dataset = mode(args) == "image", dataset or args.dataset
+    demos = data.load_demos(dataset, data.LOW_DIM_KEYS + (data.IMAGE_KEYS if image else []), split)
+    if mode(args) == "features" and demos:   # DEVIATION (course image mode): the frozen VIP encoder's features
+        feats = feats or vip.features(dataset, vip.load_weights(vip.weights_path(dataset))[0], args.device)
+        for n, d in demos.items():
+            d["obs"][vip.FEATURES] = feats[n]                                # (T, C F)
+    return demos, subgoals.load_labels(dataset, subgoals.parts(args.policy)) if demos else {}
+
+
+def load_arrays(args, split="train", stats=None, feats=None, loaded=None):
+    """Flat (N, ...) arrays over a split's steps (`loaded`: its `load_split`): x (the planner's normalised vector),
+    proprio, frames, actions, sub_rows (N, n_sub), goal_row (N,), and the window index."""
     image, features = mode(args) == "image", mode(args) == "features"
-    keys = data.LOW_DIM_KEYS + (data.IMAGE_KEYS if image else [])
-    demos = data.load_demos(args.dataset, keys, split)
+    demos, labels = loaded or load_split(args, split, feats)
     if not demos:
         return None, stats
     vec = [vip.FEATURES] if features else data.LOW_DIM_KEYS              # what x holds
-    if features:   # DEVIATION (course image mode): both cameras' frames as the frozen VIP encoder's features
-        feats = feats or vip.features(args.dataset, vip.load_weights(vip.weights_path(args.dataset))[0], args.device)
-        for n, d in demos.items():
-            d["obs"][vip.FEATURES] = feats[n]                                # (T, C F)
-    labels = subgoals.load_labels(args.dataset, subgoals.parts(args.policy))   # (T, n_sub) per demo
     stats = stats or data.normalization_stats(demos, data.LOW_DIM_KEYS + (vec if features else []))
     x, sub_rows, goal_row = cvae.subgoal_arrays(demos, labels, stats, vec)
     seq = data.SequenceDataset(demos, gmm_rnn.PROPRIO_KEYS + (data.IMAGE_KEYS if image else []),
@@ -248,8 +252,7 @@ def data_dims(d):
 
 
 def build_models(args, dims):
-    """{'planner', 'goal_encoder', 'policy', 'disc', 'frames'} for a configuration (None where unused);
-    frames: the frozen encoder of the features mode (not trained; rollouts encode their frames with it)."""
+    """{'planner', 'goal_encoder', 'policy', 'disc', 'frames' (the features mode's frozen encoder)}, None if unused."""
     image, features = mode(args) == "image", mode(args) == "features"
     n_sub = len(subgoals.parts(args.policy))
     planner = goal_enc = None
@@ -313,17 +316,14 @@ def trainable(models):
 
 
 def save_checkpoint(path, models, opts, args, dims, stats, env_args, step, rng):
-    """State_dicts and plain dicts only (loads with weights_only=True); written atomically.
-    `args` is the whole nested configuration: 06's `Agent` rebuilds the networks from it."""
+    """State_dicts and plain dicts (weights_only loads), atomically; 06's `Agent` rebuilds the nets from `args`."""
     ckpt = {"step": step, "args": dataclasses.asdict(args), "dims": dims, "env_args": env_args,
             "dataset_fingerprint": artifacts.fingerprint(args.dataset),
             "stats": {k: {"mean": v["mean"].tolist(), "std": v["std"].tolist()} for k, v in stats.items()},
             "models": {k: m.state_dict() for k, m in models.items() if m is not None},
             "opts": {k: o.state_dict() for k, o in opts.items()},
             "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}}
-    tmp = path + ".partial"
-    torch.save(ckpt, tmp)
-    os.replace(tmp, path)
+    artifacts.torch_save(path, ckpt)
 
 
 def load_checkpoint(path, device="cpu"):
@@ -341,8 +341,7 @@ def load_checkpoint(path, device="cpu"):
 def check_terms(terms, step, ckpt_path, limit=1e6):
     """NaN or exploding loss: stop, naming the term and the step; the last checkpoint is good."""
     for name, v in terms.items():
-        v = float(v)
-        if not np.isfinite(v) or abs(v) > limit:
+        if not np.isfinite(v := float(v)) or abs(v) > limit:
             kept = f"the last good checkpoint {ckpt_path} is kept" if os.path.exists(ckpt_path) else "no checkpoint was written yet"
             raise TrainingError(f"loss term '{name}' is {v:.3g} at step {step}; {kept}; "
                                 f"lower --lr (or --planner.beta) and rerun with --resume.")
@@ -350,8 +349,7 @@ def check_terms(terms, step, ckpt_path, limit=1e6):
 
 # ============================================================================ 6. Training loop
 def matching_checkpoint(args, path):
-    """The run folder's checkpoint if it is this configuration's; one trained on another
-    version of the dataset is stale (moved aside); one of another configuration is an error."""
+    """The run folder's checkpoint if it is this configuration's (another dataset version's: moved aside)."""
     if not os.path.exists(path):
         return None
     ck = load_checkpoint(path)
@@ -367,18 +365,31 @@ def matching_checkpoint(args, path):
     return ck
 
 
-def train(args):
-    """Train one configuration (canonical names; see `resolve`) to args.steps; returns the checkpoint path.
-    One trainer per run folder: a second one waits, then finds the run done (or resumes it)."""
+def load_training(args):
+    """(train set, validation set, stats, the frozen encoder's weights or None) of one task's dataset."""
+    weights = vip.load_weights(vip.weights_path(args.dataset))[0] if mode(args) == "features" else None
+    feats = vip.features(args.dataset, weights, args.device) if weights is not None else None   # read once
+    train_set, stats = load_arrays(args, "train", feats=feats)
+    return train_set, load_arrays(args, "valid", stats, feats)[0], stats, weights
+
+
+# What a run trains on: make it (-> env_args), load it, draw a batch's window starts from it. 05's own
+# is one task's dataset, its windows drawn uniformly; 08_multitask.py passes a mixture of tasks.
+ONE_TASK = (prepare, load_training, lambda train_set, rng, n: rng.integers(len(train_set["seq"]), size=n))
+
+
+def train(args, source=ONE_TASK):
+    """Train a configuration (canonical names) to args.steps -> its checkpoint path; a second trainer of one run waits."""
     args = with_paths(args)
     os.makedirs(args.run, exist_ok=True)
     ckpt_path = os.path.join(args.run, "checkpoint.pt")
     with artifacts.locked(ckpt_path):
-        return train_locked(args, ckpt_path, os.path.join(args.run, "losses.csv"))
+        return train_locked(args, ckpt_path, os.path.join(args.run, "losses.csv"), source)
 
 
-def train_locked(args, ckpt_path, csv_path):
-    env_args = prepare(args)
+def train_locked(args, ckpt_path, csv_path, source=ONE_TASK):
+    make_data, load_data, draw = source
+    env_args = make_data(args)
     ck = matching_checkpoint(args, ckpt_path)
     if ck is not None and ck["step"] >= args.steps:      # finished: nothing to do, with or without --resume
         print(f"{ckpt_path} is complete ({ck['step']} steps)")
@@ -390,12 +401,8 @@ def train_locked(args, ckpt_path, csv_path):
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    image = mode(args)                  # state | image | features
-    vip_path = vip.weights_path(args.dataset)
-    weights = vip.load_weights(vip_path)[0] if image == "features" else None     # read once, used twice
-    feats = vip.features(args.dataset, weights, args.device) if weights is not None else None
-    train_set, stats = load_arrays(args, "train", feats=feats)
-    valid, _ = load_arrays(args, "valid", stats, feats)
+    image, vip_path = mode(args), vip.weights_path(args.dataset)          # image: state | image | features
+    train_set, valid, stats, weights = load_data(args)
     # DEVIATION (features mode): the state batch, since a step costs a state step (the image batch is 16)
     batch_size = args.image_batch if image == "image" else args.batch
     dims = data_dims(train_set)
@@ -413,10 +420,9 @@ def train_locked(args, ckpt_path, csv_path):
         opts["disc"] = torch.optim.Adam(models["disc"].parameters(), lr=args.lr)
     start = 0
     if ck is not None:                # here only with --resume
-        for k, sd in ck["models"].items():
-            models[k].load_state_dict(sd)
-        for k, sd in ck["opts"].items():
-            opts[k].load_state_dict(sd)
+        for saved, live in ((ck["models"], models), (ck["opts"], opts)):
+            for k, sd in saved.items():
+                live[k].load_state_dict(sd)
         rng.bit_generator.state = ck["rng"]["numpy"]
         torch.set_rng_state(ck["rng"]["torch"])
         start = ck["step"]
@@ -425,14 +431,12 @@ def train_locked(args, ckpt_path, csv_path):
     valid_starts = np.random.default_rng(12345).integers(len(valid["seq"]), size=batch_size) if valid else None
     save = lambda step: save_checkpoint(ckpt_path, models, opts, args, dims, stats, env_args, step, rng)
     t0 = time.time()
-    stop = []   # Ctrl-C sets this; the step in progress finishes, then a checkpoint is written
-    old_handler = signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     bar = tqdm(range(start, args.steps), initial=start, total=args.steps, desc=f"train {args.policy}", unit="step")
-    try:
+    with artifacts.interrupt_flag() as stop, contextlib.closing(bar):   # Ctrl-C: the step finishes, then a checkpoint
         for step in bar:
             if args.kill_at and step == args.kill_at:
                 os._exit(137)                              # simulate a crash (tests)
-            batch = make_batch(train_set, rng.integers(len(train_set["seq"]), size=batch_size), image, args.device)
+            batch = make_batch(train_set, draw(train_set, rng, batch_size), image, args.device)
             # Eq. (11): beta on the cyclical schedule (Fu et al. 2019)
             beta = cvae.cyclical_beta(step, args.steps, args.planner.cycles, args.planner.ratio, args.planner.beta)
             loss, terms, d_loss = joint_loss(models, batch, beta, args)
@@ -454,9 +458,6 @@ def train_locked(args, ckpt_path, csv_path):
                 save(step + 1)
             if stop:
                 raise TrainingError(f"interrupted: checkpoint {ckpt_path} at step {step + 1}; continue with --resume")
-    finally:
-        signal.signal(signal.SIGINT, old_handler)
-        bar.close()
     save(args.steps)
     artifacts.plot_losses(csv_path, os.path.join(args.run, "losses.png"))
     print(f"trained {args.policy} on {args.task} ({args.obs}, {args.scale}) in {time.time() - t0:.0f} s -> {ckpt_path}")
@@ -468,9 +469,8 @@ VALID_LATENTS = {"posterior": "valid_nll_posterior", "mode": "valid_nll_mode", "
 
 @torch.no_grad()
 def valid_nll(models, valid, starts, args):
-    """Validation action NLL with each latent: the posterior's (how the paper's Fig. 1 reads) and the
-    two a rollout can act on, the prior's top-mode mean and a prior sample (06's --act-latent).
-    The gap between them is the train/act mismatch of docs/models.md."""
+    """Validation action NLL with each latent: the posterior's (Fig. 1's reading) and the two a rollout can act on,
+    the prior's top-mode mean and a prior sample (06's --act-latent): docs/models.md's train/act gap."""
     if valid is None:
         return {col: "" for col in VALID_LATENTS.values()}
     for m in built(models):

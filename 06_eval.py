@@ -146,8 +146,8 @@ class Agent:
     planner re-plans l_t from the prior at every step; `subgoal` holds its decoded subgoal(s).
     The networks are rebuilt from the configuration the checkpoint stores."""
 
-    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True):
-        torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
+    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True, task=None):
+        torch.set_flush_denormal(True)   # task: the one it acts in (a multi-task Agent, 08, needs it)   # trained weights: denormal arithmetic is slow on CPUs
         ck = training.load_checkpoint(ckpt_path, device)
         self.args, self.stats, self.env_args = cli.from_dict(training.Args, ck["args"]), ck["stats"], ck["env_args"]
         self.mode = training.mode(self.args)       # state | image (frames in, frames decoded) | features
@@ -335,12 +335,13 @@ def expert_success(rollouts):
 _W = {}
 
 
-def _init_worker(ckpt, task, eta, horizon, sample):
+def _init_worker(ckpt, task, eta, horizon, sample, agent_cls=None):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     import tasks
     Env, _ = tasks.get(task)
-    agent = Agent(ckpt, sample=sample)
+    module, _, name = (agent_cls or "06_eval:Agent").partition(":")       # 08's multi-task agent: its own
+    agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task)
     image = agent.args.obs == "image"
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
               expert_env=Env(use_camera_obs=False) if image else None,   # image trials: the expert unrendered
@@ -360,11 +361,13 @@ def _run(job):
     return r
 
 
-def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode"):
+def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode", agent_cls=None):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
-    are the same single-thread ones whatever the count); results in job order, as they come."""
+    are the same single-thread ones whatever the count); results in job order, as they come.
+    agent_cls: "module:Class" of the agent (default this file's Agent)."""
     ctx = mp.get_context("spawn")
-    with ctx.Pool(max(1, workers), initializer=_init_worker, initargs=(ckpt, task, eta, horizon, act_latent == "sample")) as pool:
+    with ctx.Pool(max(1, workers), initializer=_init_worker,
+                  initargs=(ckpt, task, eta, horizon, act_latent == "sample", agent_cls)) as pool:
         yield from tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout")
 
 
@@ -394,35 +397,44 @@ def evaluate(args):
     paths = [cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed) for seed in range(args.seeds)]
     if not all(os.path.exists(p) for p in paths):
         training.train(targs)              # a no-op when the checkpoint is complete
-    with contextlib.ExitStack() as held:
-        for path in paths:                 # a second evaluator of these records waits, then reuses them
-            held.enter_context(artifacts.locked(path))
-        records = [artifacts.read(path, artifacts.read_json, "result record") for path in paths]
-        if any(rec is not None and rec.get("outcome") != outcome for rec in records):
-            raise UserError(f"{args.results}/cells holds a record of other settings under key {key} (a collision); "
-                            f"move it away and rerun.")
-        todo = [seed for seed, rec in enumerate(records) if rec is None]
-        if todo:                           # every missing seed's rollouts in one pool; a seed is written when done
-            outs, t0 = [], time.time()
-            for o in run_rollouts(ckpt, args.task, [(seed, i) for seed in todo for i in range(args.rollouts)],
-                                  args.workers, args.eta, f"{args.policy} {args.task} seeds {todo}", args.horizon,
-                                  args.act_latent):
-                outs.append(o)
-                if len(outs) % args.rollouts == 0:
-                    seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
-                    records[seed] = artifacts.write_json(paths[seed], {
-                        "task": args.task, "obs": args.obs, "policy": args.policy, "seed": seed, "scale": scale,
-                        "key": key, "outcome": outcome, "commit": artifacts.commit(), "args": dataclasses.asdict(args),
-                        "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
-                        "expert_success": expert_success(mine), "eta": args.eta, "data": mimicgen.kind(targs.dataset),
-                        "wall_s": round(time.time() - t0, 1), "rollouts": compact(mine)})
-                    t0 = time.time()
+    records = run_seeds(args, ckpt, args.task, paths, {"key": key, "outcome": outcome, "scale": scale,
+                                                        "data": mimicgen.kind(targs.dataset)})
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
           f"({args.seeds} seeds x {args.rollouts} rollouts; the expert that gives the goals succeeded in "
           f"{expert_success(sum((r['rollouts'] for r in records), [])):.2f} of its runs)")
     if args.video:
         write_videos(args, ckpt)
+    return records
+
+
+def run_seeds(args, ckpt, task, paths, fields, agent_cls=None):
+    """The records at `paths` (seed s at paths[s]) of a checkpoint on a task: the missing seeds' rollouts
+    run in one pool, and each seed is written when its rollouts are done. fields: the record's key,
+    outcome, scale, data (and whatever else it should hold)."""
+    with contextlib.ExitStack() as held:
+        for path in paths:                 # a second evaluator of these records waits, then reuses them
+            held.enter_context(artifacts.locked(path))
+        records = [artifacts.read(path, artifacts.read_json, "result record") for path in paths]
+        if any(rec is not None and rec.get("outcome") != fields["outcome"] for rec in records):
+            raise UserError(f"{os.path.dirname(paths[0])} holds a record of other settings under key {fields['key']} "
+                            f"(a collision); move it away and rerun.")
+        todo = [seed for seed, rec in enumerate(records) if rec is None]
+        if todo:                           # every missing seed's rollouts in one pool; a seed is written when done
+            outs, t0 = [], time.time()
+            for o in run_rollouts(ckpt, task, [(seed, i) for seed in todo for i in range(args.rollouts)],
+                                  args.workers, args.eta, f"{args.policy} {task} seeds {todo}", args.horizon,
+                                  args.act_latent, agent_cls):
+                outs.append(o)
+                if len(outs) % args.rollouts == 0:
+                    seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
+                    records[seed] = artifacts.write_json(paths[seed], {
+                        "task": task, "obs": args.obs, "policy": args.policy, "seed": seed, **fields,
+                        "commit": artifacts.commit(), "args": dataclasses.asdict(args),
+                        "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
+                        "expert_success": expert_success(mine), "eta": args.eta,
+                        "wall_s": round(time.time() - t0, 1), "rollouts": compact(mine)})
+                    t0 = time.time()
     return records
 
 
@@ -463,4 +475,7 @@ def main(args):
 
 
 if __name__ == "__main__":
-    cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)
+    if cli.flag(sys.argv[1:], "--task", "") == "multi":    # one policy for all tasks: 08_multitask.py's command line
+        importlib.import_module("08_multitask").cli_main()
+    else:
+        cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)

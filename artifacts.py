@@ -61,6 +61,19 @@ def locked(path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+@contextlib.contextmanager
+def interrupt_flag():
+    """Ctrl-C inside the block appends to the yielded list instead of raising (a training loop
+    finishes its step and writes a checkpoint); the previous handler comes back afterwards."""
+    import signal
+    stop = []
+    old = signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def fingerprint(path):
     """sha256 of the file's bytes, first 16 hex digits."""
     st = os.stat(path)
@@ -136,6 +149,13 @@ def rewind_log(csv_path, start):
         os.remove(csv_path)
         for r in rows:
             append_log(csv_path, r)
+
+
+def torch_save(path, obj):
+    """torch.save, atomically (a crash leaves the old file or none, never half of one)."""
+    import torch
+    torch.save(obj, path + ".partial")
+    os.replace(path + ".partial", path)
 
 
 def write_json(path, obj):

@@ -103,8 +103,7 @@ def inverse(dataset, weights, steps, seed=0):
             frames = np.concatenate([d["obs"][vip.CAMERA] for d in demos.values()])
             got = {**train_inverse(frames, agentview(np.concatenate([feats[n] for n in demos])), steps, seed),
                    "fingerprint": fp}
-            torch.save(got, path + ".partial")
-            os.replace(path + ".partial", path)
+            artifacts.torch_save(path, got)
     return inverse_fn(got)
 
 

@@ -105,10 +105,7 @@ def teleoperated(expert, rng):
 
 def _worker(job):
     task, seed, images, camera_size = job
-    data = importlib.import_module("01_data")
-    ep, data._WORKER["env"] = data.run_episode(task, seed, images, camera_size, noise=0.0, env=data._WORKER.get("env"),
-                                               operator=teleoperated)
-    return ep
+    return importlib.import_module("01_data")._worker_episode((task, seed, images, camera_size, 0.0), teleoperated)
 
 
 @dataclass

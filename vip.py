@@ -200,10 +200,8 @@ def encoder(dataset, frames_, cfg, device="cpu"):
         if made_from == fp:
             enc.load_state_dict(weights)
             return enc.to(device).eval()
-        enc = train_vip(frames_, cfg, device)
-        tmp = path + ".partial"
-        torch.save({"encoder": enc.state_dict(), "fingerprint": fp}, tmp)
-        os.replace(tmp, path)
+        enc = train_vip(frames_() if callable(frames_) else frames_, cfg, device)   # a callable: read only if needed
+        artifacts.torch_save(path, {"encoder": enc.state_dict(), "fingerprint": fp})
     return enc
 
 
@@ -237,14 +235,14 @@ def weights_digest(weights):
     return h.hexdigest()[:16]
 
 
-def features(dataset, weights, device="cpu"):
+def features(dataset, weights, device="cpu", path=None):
     """{demo: (T, C dim) float32}: every stored frame of every camera through the frozen encoder
     with these FrameEncoder `weights` (05 uses the dataset's VIP ones); computed once per dataset
-    and encoder, then read from `<stem>.features.hdf5`."""
+    and encoder, then read from `path` (default `<stem>.features.hdf5`; 08's shared encoder: its own)."""
     enc = FrameEncoder(weights["net.9.weight"].shape[0])
     enc.load_state_dict(weights)
     enc = enc.to(device).eval()
-    path = features_path(dataset)
+    path = path or features_path(dataset)
     fp = json.dumps({"dataset": artifacts.fingerprint(dataset), "encoder": weights_digest(weights)})
 
     def reader(p):
