@@ -9,7 +9,7 @@ them as MimicGen does; all in the same layout (docs/data.md), so a real MimicGen
 Sections
   1. Layout      the HDF5 schema, written atomically; the checks a reader runs
   2. Reading     demos into memory; what a real MimicGen core file lacks is derived
-  3. Collection  the Recorder; expert episodes in worker processes -> one file (`collect`)
+  3. Collection  the Recorder; expert episodes in worker processes (workers.py: resumable) -> one file
   4. Training    normalisation statistics; length-10 sequence batches (robomimic padding)
   5. Replay      reset an env to a stored state and get back the stored observation;  6. `info`
 
@@ -22,8 +22,8 @@ Run
 Imports tasks/ (its UserError, re-exported) and mimicgen.py; imported by every later chapter as `data`.
 """
 import json
-import multiprocessing as mp
 import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -36,6 +36,7 @@ import artifacts
 import cli
 import mimicgen
 import tasks
+from workers import attempts   # episodes in worker processes, in order, resumable
 from tasks import UserError
 
 LOW_DIM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"]  # robomimic defaults
@@ -317,44 +318,13 @@ def _worker_episode(job, operator=None):
     return ep
 
 
-def attempts(worker, job, n, workers=1, max_attempts=None, keep_failures=False, desc="collect", tally=None):
-    """Yield the episodes of worker(job(0)), worker(job(1)), ... (in `workers` processes) until
-    `n` have succeeded, failures too if `keep_failures`. Attempt i depends on i alone and results
-    are taken in order, so the episodes are the same whatever the worker count. `tally` (a
-    dict) gets the attempt and success counts."""
-    max_attempts, kept, started, finished = max_attempts or 3 * n + 10, 0, 0, 0
-    bar = tqdm(total=n, desc=desc, unit="demo")
-    pool, done = mp.get_context("spawn").Pool(workers) if workers > 1 else None, False
-    try:
-        while kept < n and started < max_attempts:
-            batch = [job(started + i) for i in range(min(max(2 * workers, 1), max_attempts - started))]
-            started += len(batch)
-            for ep in (pool.imap(worker, batch) if pool else map(worker, batch)):
-                if kept >= n:
-                    break
-                finished += 1
-                kept += bool(ep["success"])
-                bar.set_postfix(episodes=finished, success_rate=f"{kept / finished:.2f}", refresh=False)
-                bar.update(bool(ep["success"]))
-                if tally is not None:
-                    tally.update(attempts=finished, successes=kept)
-                if ep["success"] or keep_failures:
-                    yield ep
-        done = True
-    finally:   # done: the batch in flight finishes (terminate() can kill a worker mid-write, locking the pipe)
-        bar.close()
-        if pool:
-            (pool.close if done else pool.terminate)(), pool.join()
-    if kept < n:
-        print(f"warning: only {kept} of {n} demos succeeded in {finished} episodes", file=sys.stderr)
-
-
 def write_new(out, episodes, env_args_, args, exist_ok=False, attrs=None):
     """Write a new dataset file (artifacts.write_once: refused if it exists, unless --overwrite)."""
     t0 = time.time()
     if artifacts.write_once(out, lambda: write_dataset(out, episodes, env_args_, args.valid_frac, args.seed, attrs),
                             args.overwrite, exist_ok):
         print(f"wrote {out} in {time.time() - t0:.0f} s")
+        shutil.rmtree(out + ".attempts", ignore_errors=True)     # attempts' journal (`attempts`): done with
     return out
 
 
@@ -365,7 +335,7 @@ def collect(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{args.task}{'_image' if args.images else ''}.hdf5")
     job = lambda i: (args.task, args.seed * 1_000_003 + i, args.images, args.camera_size, args.noise)
     eps = attempts(_worker_episode, job, args.n, args.workers, keep_failures=args.keep_failures,
-                   desc=f"collect {args.task}")
+                   desc=f"collect {args.task}", journal=(out + ".attempts", None))
     return write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok)
 
 

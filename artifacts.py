@@ -29,6 +29,8 @@ import glob
 import hashlib
 import json
 import os
+import pickle
+import shutil
 import subprocess
 import sys
 import time
@@ -149,6 +151,36 @@ def rewind_log(csv_path, start):
         os.remove(csv_path)
         for r in rows:
             append_log(csv_path, r)
+
+
+class Journal:
+    """The finished items of a long job, one file each (`<folder>/<i>.pkl`, written atomically), so that a
+    job killed midway resumes where it stopped. Item i must depend on i alone. `key` names the job:
+    a journal of another key (other settings, other code) is discarded when the job starts."""
+
+    def __init__(self, folder, key):
+        self.folder, stamp, text = folder, os.path.join(folder, "key.json"), json.dumps(key, sort_keys=True)
+        if os.path.isdir(folder) and not (os.path.exists(stamp) and open(stamp).read() == text):
+            shutil.rmtree(folder)                              # another job's items
+        os.makedirs(folder, exist_ok=True)
+        if not os.path.exists(stamp):
+            with open(stamp + ".partial", "w") as f:
+                f.write(text)
+            os.replace(stamp + ".partial", stamp)
+        self.found = len(glob.glob(os.path.join(folder, "*.pkl")))
+
+    def run(self, worker, item):
+        """worker(job) for item (i, job), or item i's stored result (a worker process may call this)."""
+        i, job = item
+        path = os.path.join(self.folder, f"{i:06d}.pkl")
+        if os.path.exists(path):
+            with open(path, "rb") as f:
+                return pickle.load(f)
+        out = worker(job)
+        with open(path + ".partial", "wb") as f:
+            pickle.dump(out, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(path + ".partial", path)
+        return out
 
 
 def torch_save(path, obj):

@@ -418,7 +418,8 @@ def generate(args, exist_ok=False):
     opts["selection"] = SELECTION.get(task, "random") if args.selection == "task" else args.selection
     tally = {"attempts": 0, "successes": 0}
     eps = data.attempts(_worker, lambda i: (task, source, [args.seed, i, GEN_TAG], opts), args.n, args.workers,
-                        args.max_attempts or 10 * args.n + 20, keep_failures=True, desc=f"generate {task}", tally=tally)
+                        args.max_attempts or 10 * args.n + 20, keep_failures=True, desc=f"generate {task}", tally=tally,
+                        journal=(out + ".attempts", artifacts.fingerprint(source)))    # a killed run resumes
 
     def record():   # the source by name and content, not by path: the file's bytes (which records key on)
         rate = tally["successes"] / max(tally["attempts"], 1)           # must not depend on the folder it was made in

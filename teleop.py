@@ -137,7 +137,7 @@ def collect_sources(args, exist_ok=False):
     Env, _ = tasks.get(task)
     out = args.out or os.path.join("data", f"{task}_source.hdf5")
     eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size), args.n,
-                        args.workers, desc=f"teleoperate {task}")
+                        args.workers, desc=f"teleoperate {task}", journal=(out + ".attempts", None))
 
     def some(eps):      # no file at all rather than an empty one
         count = 0

@@ -270,3 +270,41 @@ def test_robosuite_log_goes_to_a_file_unless_verbose(monkeypatch, tmp_path):
     monkeypatch.setenv("PDS_VERBOSE", "1")                                 # --verbose
     assert f.filter(record(logging.WARNING)) is True
     assert any(isinstance(x, tasks._RobosuiteToFile) for x in logging.getLogger("robosuite_logs").filters)
+
+
+def test_a_killed_collection_resumes_with_its_finished_attempts_and_the_same_file(data, tmp_path, monkeypatch):
+    """Attempt 1 dies (as a killed run would); the rerun takes attempt 0 from the journal without running it,
+    runs the rest, and writes the same bytes as an uninterrupted run; the journal is then gone."""
+    import functools
+    import hashlib
+    clean = data.collect(data.Args(task="coffee", n=2, workers=1, out=str(tmp_path / "clean.hdf5")))
+    real, calls = data._worker_episode, []
+
+    @functools.wraps(real)
+    def dies_at_1(job):
+        if job[1] == 1:
+            raise KeyboardInterrupt
+        return real(job)
+
+    @functools.wraps(real)
+    def counted(job):
+        calls.append(job[1])
+        return real(job)
+    out = str(tmp_path / "resumed.hdf5")
+    monkeypatch.setattr(data, "_worker_episode", dies_at_1)
+    with pytest.raises(KeyboardInterrupt):
+        data.collect(data.Args(task="coffee", n=2, workers=1, out=out))
+    assert not os.path.exists(out) and sorted(os.listdir(out + ".attempts")) == ["000000.pkl", "key.json"]
+    monkeypatch.setattr(data, "_worker_episode", counted)
+    data.collect(data.Args(task="coffee", n=2, workers=1, out=out))
+    assert calls and 0 not in calls                        # attempt 0 came from the journal
+    digest = lambda p: hashlib.sha256(open(p, "rb").read()).hexdigest()
+    assert digest(out) == digest(clean) and not os.path.exists(out + ".attempts")
+
+
+def test_a_journal_of_other_settings_is_discarded(tmp_path):
+    import artifacts
+    j = artifacts.Journal(str(tmp_path / "j"), {"a": 1})
+    assert j.run(lambda job: job * 2, (0, 21)) == 42 and j.run(lambda job: None, (0, 21)) == 42   # stored
+    assert artifacts.Journal(str(tmp_path / "j"), {"a": 1}).found == 1
+    assert artifacts.Journal(str(tmp_path / "j"), {"a": 2}).found == 0                          # another job's
