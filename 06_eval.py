@@ -102,6 +102,8 @@ class Table:
     """`table`: Table I (Markdown + heat-map PNG) and the fluctuation summary from the stored records."""
     results: str = "results"
     """results folder"""
+    where: str = ""
+    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (README's Table I)"""
 
 
 EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES

@@ -4,7 +4,7 @@ A row per task, observation, scale and settings, as "success mean ± std over se
 paper's marks (bold best, "(worst)"), and the expert's success per row. An average row per
 modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
 column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py). Written to
-results/table.md and a heat-map, results/table.png. The evaluation itself (the records'
+results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
 meaning, their summaries) is 06_eval.py's; `ev` below is that module.
 
 Imports artifacts.py, claims.py, cli.py; imported by 06_eval.py when it makes the table.
@@ -34,6 +34,12 @@ def table(args, ev):
         settings[row] = {**{k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")},
                          "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
         protocol[row] = cli.digest(settings[row], 6)
+    wanted = dict(w.split("=", 1) for w in args.where.split(",") if w) if getattr(args, "where", "") else {}
+    keep = {row for row in groups if all(str({"obs": row[1], "scale": row[2], **settings[row]}.get(k)) == v
+                                         for k, v in wanted.items())}      # --where: the rows of one protocol
+    if not keep:
+        raise ev.UserError(f"no records in {args.results}/cells match --where {args.where}; drop it to see every row.")
+    groups, settings = ({r: d[r] for r in keep} for d in (groups, settings))
     tags = claims.variant_tags(settings)
     name = lambda t, o, sc, v: (f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
                                 + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # mimicgen.py
@@ -66,9 +72,10 @@ def table(args, ev):
             [rec for r in members for recs in groups[rows[r]].values() for rec in recs]))
     text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n"
     os.makedirs(args.results, exist_ok=True)
-    with open(os.path.join(args.results, "table.md"), "w") as f:
-        f.write(text)
-    artifacts.heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], os.path.join(args.results, "table.png"),
-                      "success rate (Table I layout)")
+    stem = os.path.join(args.results, "table" + (f"_{cli.digest(wanted, 6)}" if wanted else ""))
+    with open(stem + ".md", "w") as f:
+        f.write((f"Rows where {args.where}\n\n" if wanted else "") + text)
+    artifacts.heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], stem + ".png",
+                      "success rate (Table I layout)" + (f": {args.where}" if wanted else ""))
     print(text)
     return text

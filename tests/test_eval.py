@@ -1,6 +1,7 @@
 """06_eval.py: rollouts independent of the worker count, the success arithmetic, Table I's
 marking rule, the fluctuation count, a resumed sweep, and clear errors."""
 import dataclasses
+import glob
 import importlib
 import os
 import subprocess
@@ -79,6 +80,13 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
     assert "| average (course, 2 of 3 tasks) | state | 0.40 ± 0.20 (worst) | **0.70 ± 0.20** | |" in lines
     assert "| average (course, 1 of 1 tasks) | image | 0.30 ± 0.00 | - | |" in lines
     assert "| average (paper, 0 of 2 tasks) | state | n/a | n/a | |" in lines
+    # --where keeps one protocol's rows (README's Table I): here the course state rows only
+    only = evaluation.table(evaluation.Table(results=results, where="obs=state,scale=course")).splitlines()
+    assert "| average (course, 2 of 3 tasks) | state | 0.40 ± 0.20 (worst) | **0.70 ± 0.20** | |" in only
+    assert not any("image" in line or "paper" in line for line in only if line.startswith("| average"))
+    assert os.path.exists(os.path.join(results, "table.md")) and len(glob.glob(os.path.join(results, "table_*.md"))) == 1
+    with pytest.raises(evaluation.UserError, match="match --where"):
+        evaluation.table(evaluation.Table(results=results, where="data=human"))
 
 
 def test_rows_of_other_settings_are_named_by_what_differs():
