@@ -24,13 +24,11 @@ Imports tasks/ (its UserError, re-exported) and mimicgen.py; imported by every l
 import json
 import os
 import shutil
-import sys
 import time
 from dataclasses import dataclass
 
 import h5py
 import numpy as np
-from tqdm import tqdm
 
 import artifacts
 import cli

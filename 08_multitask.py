@@ -44,12 +44,11 @@ Run
 
 Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, 06_eval.py, vip.py.
 """
+import csv
 import dataclasses
 import importlib
-import json
 import math
 import os
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -307,11 +306,11 @@ def evaluate(args):
     cells = os.path.join(args.results, "multitask")
     paths = {t: [evaluation.cell_path(cells, t, args.obs, args.policy, args.scale, key, s) for s in range(args.seeds)]
              for t in task_list(args)}
-    t0 = time.time()
     if not all(os.path.exists(p) for ps in paths.values() for p in ps):
         training.train(targs, mixture(args))            # a no-op when the checkpoint is complete
-    train_s = round(time.time() - t0, 1)
     ckpt = os.path.join(targs.run, "checkpoint.pt")
+    with open(os.path.join(targs.run, "losses.csv")) as f:   # the training's wall time, whoever trained it
+        train_s = float(list(csv.DictReader(f))[-1]["time_s"])
     manifest = artifacts.read(targs.dataset, artifacts.read_json, "mixture manifest")
     records = {t: evaluation.run_seeds(args, ckpt, t, paths[t], {
         "key": key, "outcome": outcome, "scale": args.scale, "data": mimicgen.kind(manifest["members"][t]["dataset"]),
