@@ -157,11 +157,13 @@ def train_args(args, run=None):
     planner = dataclasses.replace(args.planner, latent=args.planner.latent * args.factor)
     targs = cli.narrow(training.Args, args, task="multi", dataset=manifest_path(args), resume=True, planner=planner,
                        run=run or "")
-    if run is None:   # runs/multi/<obs>/<scale>/<policy>[-<hash of a configuration other than the scale's>]
+    if run is None:   # runs/<manifest's name>/<policy>[-<hash of a configuration other than the scale's>]
         base = train_args(resolve(at_scale(args.scale, obs=args.obs, policy=args.policy, tasks=args.tasks,
                                            threads=args.threads, data_dir=args.data_dir)), run="")
-        variant = "" if cli.outcome(targs) == cli.outcome(base) else "-" + cli.digest(cli.outcome(targs))
-        targs = dataclasses.replace(targs, run=os.path.join("runs", "multi", args.obs, args.scale, args.policy + variant))
+        mine = cli.outcome(targs, ("steps",))           # as 05's: more --steps continue the same run
+        variant = "" if mine == cli.outcome(base, ("steps",)) else "-" + cli.digest(mine)
+        stem = os.path.splitext(os.path.basename(targs.dataset))[0]     # the mixture: its obs, scale, data, tasks
+        targs = dataclasses.replace(targs, run=os.path.join("runs", stem, args.policy + variant))
     return targs
 
 
