@@ -8,6 +8,7 @@ Training steps (pds-l1 at the course scale, best of `rounds`, interleaved):
   state     the state cell's step (batch 64): the reference
   features  the course image step: both cameras' frozen VIP features, cached (batch 64)
   joint     the paper's image step, encoders trained jointly (image batch 16, GAN off as at course)
+  multi     the multi-task step of 08_multitask.py at the course scale: features, l_t 7 x 64 wide
 Rollouts (each of `workers` processes one core, as 06_eval.py's, all at once):
   agent     an image env step with the features agent acting (render both cameras, encode, plan, act)
   random    the same env stepped with random actions: the rendering alone, the reference
@@ -16,7 +17,9 @@ Rollouts (each of `workers` processes one core, as 06_eval.py's, all at once):
 Projection: 5000 training steps + 60 rollouts (3 seeds x 20), each its goal plus every step
 to the task's horizon (the worst case, every rollout failing), the rollouts spread over
 `--workers` processes. Target: at most 25 min. Data preparation (generation, labelling, the
-features cache) is once per task and not in a cell. Asserts nothing.
+features cache) is once per task and not in a cell. Also projected: a course multi-task cell
+(5000 multi steps + 3 x 10 rollouts on each of the seven tasks, each to its horizon, at the
+Coffee agent's step cost). Asserts nothing.
 Without --dataset present, 3 scripted image demos are collected into a temporary folder.
 """
 import argparse
@@ -100,8 +103,10 @@ def main():
     cfg = {"state": T.at_scale("course", obs="state", **common),       # the same demos, read as state
            "features": T.at_scale("course", obs="image", **common),
            "joint": T.at_scale("course", obs="image", image_encoder="joint", **common)}
-    for args in cfg.values():
-        T.prepare(args)                    # labels (and, for images, the VIP encoder); a no-op when up to date
+    base = cfg["features"].planner
+    cfg["multi"] = dataclasses.replace(cfg["features"], planner=dataclasses.replace(base, latent=7 * base.latent))
+    for k, args in cfg.items():
+        T.prepare(args) if k != "multi" else None                    # labels (and, for images, the VIP encoder); a no-op when up to date
     torch.set_num_threads(1)
     steps = {k: train_step(v) for k, v in cfg.items()}
     best = {k: np.inf for k in steps}
@@ -129,6 +134,11 @@ def main():
     print(f"unrendered / rendered goal = {fast / slow:.2f}x")
     print(f"projected course image cell: train {train_min:.1f} min + evaluate {eval_min:.1f} min (every rollout to "
           f"the {H}-step horizon) = {train_min + eval_min:.1f} min   (target <= 25)")
+    horizons = [tasks.get(t)[0].horizon_default for t in importlib.import_module("08_multitask").MIMICGEN_TASKS]
+    multi_train, multi_eval = cell_steps * best["multi"] / 60, sum(30 * (fast + h * agent) for h in horizons) / a.workers / 60
+    print(f"multi / features step  = {best['multi'] / best['features']:.2f}x   (l_t 7 x wider: the GMM prior's head)")
+    print(f"projected course multi-task cell: train {multi_train:.1f} min + evaluate {multi_eval:.1f} min (7 tasks x 30 "
+          f"rollouts, each to its horizon) = {multi_train + multi_eval:.1f} min")
 
 
 if __name__ == "__main__":
