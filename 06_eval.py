@@ -104,6 +104,8 @@ class Table:
     """results folder"""
     where: str = ""
     """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (README's Table I)"""
+    readme: str = ""
+    """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
 
 EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES

@@ -190,14 +190,18 @@ def torch_save(path, obj):
     os.replace(path + ".partial", path)
 
 
+def write_text(path, text):
+    """Write a text file atomically (a crash leaves the old file or none)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".partial", "w") as f:
+        f.write(text)
+    os.replace(path + ".partial", path)
+
+
 def write_json(path, obj):
     """Write atomically; returns the record as a reader will load it (tuples become lists)."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     text = json.dumps(obj)
-    tmp = path + ".partial"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    write_text(path, text)
     return json.loads(text)
 
 

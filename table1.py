@@ -77,5 +77,19 @@ def table(args, ev):
         f.write((f"Rows where {args.where}\n\n" if wanted else "") + text)
     artifacts.heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], stem + ".png",
                       "success rate (Table I layout)" + (f": {args.where}" if wanted else ""))
+    if getattr(args, "readme", ""):
+        into_markdown(args.readme, f"<!-- table1 where={args.where} -->", text)
     print(text)
     return text
+
+
+def into_markdown(path, start, text, end="<!-- /table1 -->"):
+    """Put `text` between the line `start` and the next `end` of a Markdown file (README's Table I
+    is this command's output, not a copy made by hand); the file must hold both lines."""
+    with open(path) as f:
+        lines = f.read().split("\n")
+    if start not in lines or end not in lines[lines.index(start):]:
+        raise artifacts.UserError(f"{path} has no '{start}' line followed by '{end}'; add the two lines where the table goes.")
+    i = lines.index(start)
+    j = lines.index(end, i)
+    artifacts.write_text(path, "\n".join(lines[:i + 1] + [text.rstrip("\n")] + lines[j:]))

@@ -87,6 +87,15 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
     assert os.path.exists(os.path.join(results, "table.md")) and len(glob.glob(os.path.join(results, "table_*.md"))) == 1
     with pytest.raises(evaluation.UserError, match="match --where"):
         evaluation.table(evaluation.Table(results=results, where="data=human"))
+    # --readme: the same table put between the README's two marker lines, the rest of the file kept
+    readme = tmp_path / "README.md"
+    readme.write_text("# R\n\n<!-- table1 where=obs=state,scale=course -->\nold\n<!-- /table1 -->\n\ntail\n")
+    evaluation.table(evaluation.Table(results=results, where="obs=state,scale=course", readme=str(readme)))
+    got = readme.read_text().split("\n")
+    assert got[:3] == ["# R", "", "<!-- table1 where=obs=state,scale=course -->"] and got[-4:] == ["<!-- /table1 -->", "", "tail", ""]
+    assert "\n".join(got[3:-4]) + "\n" == "\n".join(only) + "\n" and "old" not in got
+    with pytest.raises(evaluation.UserError, match="no '<!-- table1 where=obs=image"):
+        evaluation.table(evaluation.Table(results=results, where="obs=image", readme=str(readme)))
 
 
 def test_rows_of_other_settings_are_named_by_what_differs():
