@@ -1,7 +1,8 @@
 """Table I from the result records: `python 06_eval.py table` (06_eval.table calls this).
 
 A row per task, observation, scale and settings, as "success mean ± std over seeds" with the
-paper's marks (bold best, "(worst)"), and the expert's success per row. An average row per
+paper's marks (bold best, "(worst)"), and the expert's success per row; under each task's rows the
+paper's own (PAPER_TABLE1, MimicGen data, its marks over the same columns). An average row per
 modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
 column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py). Written to
 results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
@@ -16,6 +17,36 @@ import numpy as np
 import artifacts
 import claims
 import cli
+
+
+# Table I of the paper (MimicGen D0 data, 1000 demos, 5 seeds x 100 rollouts): (mean, std) per policy,
+# in subgoals.POLICIES order (goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1)
+PAPER_TABLE1 = {
+    ("coffee", "state"): [(0.92, 0.02), (0.93, 0.03), (0.9, 0.02), (0.91, 0.03), (0.95, 0.02), (0.93, 0.02), (0.9, 0.03), (0.97, 0.01), (0.95, 0.02), (0.93, 0.04)],
+    ("coffee", "image"): [(0.84, 0.02), (0.88, 0.04), (0.87, 0.03), (0.96, 0.02), (0.93, 0.02), (0.9, 0.03), (0.81, 0.04), (0.86, 0.05), (0.91, 0.05), (0.97, 0.01)],
+    ("coffee_preparation", "state"): [(0.42, 0.03), (0.43, 0.06), (0.39, 0.03), (0.22, 0.02), (0.46, 0.08), (0.37, 0.03), (0.39, 0.03), (0.37, 0.04), (0.46, 0.08), (0.49, 0.07)],
+    ("coffee_preparation", "image"): [(0.37, 0.06), (0.81, 0.04), (0.63, 0.04), (0.63, 0.03), (0.68, 0.04), (0.76, 0.06), (0.66, 0.03), (0.86, 0.02), (0.85, 0.04), (0.87, 0.04)],
+    ("hammer_cleanup", "state"): [(0.95, 0.02), (1.0, 0.0), (1.0, 0.01), (1.0, 0.0), (1.0, 0.0), (1.0, 0.01), (0.99, 0.02), (0.99, 0.01), (1.0, 0.0), (0.99, 0.01)],
+    ("hammer_cleanup", "image"): [(0.99, 0.01), (1.0, 0.01), (0.94, 0.02), (0.97, 0.02), (0.89, 0.03), (1.0, 0.01), (0.99, 0.01), (1.0, 0.02), (0.97, 0.01), (0.97, 0.03)],
+    ("kitchen", "state"): [(0.97, 0.01), (1.0, 0.01), (0.99, 0.01), (1.0, 0.0), (1.0, 0.0), (0.99, 0.01), (1.0, 0.01), (1.0, 0.0), (1.0, 0.0), (1.0, 0.0)],
+    ("kitchen", "image"): [(0.8, 0.06), (0.71, 0.06), (0.99, 0.01), (0.84, 0.03), (0.97, 0.01), (0.99, 0.01), (0.97, 0.02), (0.98, 0.01), (0.96, 0.02), (1.0, 0.0)],
+    ("mug_cleanup", "state"): [(0.3, 0.02), (0.63, 0.04), (0.47, 0.05), (0.58, 0.05), (0.64, 0.04), (0.41, 0.03), (0.47, 0.05), (0.7, 0.06), (0.69, 0.04), (0.63, 0.03)],
+    ("mug_cleanup", "image"): [(0.44, 0.03), (0.51, 0.03), (0.16, 0.02), (0.34, 0.04), (0.41, 0.03), (0.34, 0.03), (0.48, 0.06), (0.43, 0.03), (0.48, 0.03), (0.4, 0.02)],
+    ("threading", "state"): [(0.6, 0.06), (0.71, 0.05), (0.74, 0.05), (0.65, 0.05), (0.7, 0.02), (0.66, 0.03), (0.74, 0.05), (0.67, 0.05), (0.68, 0.03), (0.86, 0.04)],
+    ("threading", "image"): [(0.68, 0.02), (0.83, 0.05), (0.72, 0.04), (0.77, 0.03), (0.69, 0.05), (0.62, 0.05), (0.48, 0.08), (0.65, 0.02), (0.82, 0.03), (0.89, 0.03)],
+    ("three_piece_assembly", "state"): [(0.33, 0.04), (0.55, 0.04), (0.57, 0.05), (0.53, 0.07), (0.59, 0.04), (0.54, 0.04), (0.5, 0.05), (0.53, 0.07), (0.49, 0.03), (0.54, 0.06)],
+    ("three_piece_assembly", "image"): [(0.25, 0.03), (0.26, 0.02), (0.24, 0.01), (0.38, 0.02), (0.32, 0.03), (0.29, 0.03), (0.39, 0.04), (0.37, 0.06), (0.31, 0.05), (0.34, 0.04)],
+    ("average", "state"): [(0.64, 0.08), (0.75, 0.05), (0.72, 0.05), (0.7, 0.07), (0.74, 0.04), (0.7, 0.07), (0.71, 0.06), (0.75, 0.06), (0.75, 0.05), (0.78, 0.05)],
+    ("average", "image"): [(0.62, 0.07), (0.72, 0.06), (0.65, 0.1), (0.7, 0.06), (0.7, 0.06), (0.7, 0.08), (0.68, 0.05), (0.74, 0.06), (0.76, 0.06), (0.78, 0.08)],
+}
+
+
+def paper_row(task, obs, cols, order):
+    """The paper's cells of (task, obs) for columns `cols` (its cells are in `order`, 02's POLICIES), with its
+    bold/worst marks over these columns; None where the paper has no such row."""
+    cells = PAPER_TABLE1.get((task, obs))
+    return None if cells is None else (f"| *{task}, the paper's* | {obs} | "
+                                       + claims.marked([cells[order.index(p)] for p in cols]) + " | |")
 
 
 def table(args, ev):
@@ -54,6 +85,8 @@ def table(args, ev):
         grid[r] = [m for m, _ in stats]
         expert = ev.expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
         lines.append(f"| {name(*row)} | {row[1]} | " + claims.marked(stats) + f" | {expert:.2f} |")
+        if r == len(rows) - 1 or rows[r + 1][:2] != row[:2]:   # the paper's row under the task's last one
+            lines += [x for x in [paper_row(row[0], row[1], cols, ev.subgoals.POLICIES)] if x]
     averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
     avg_tags = claims.variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
     said = ["Claims (claims.py), for each average row (C4 on all of its rows' rollouts):"]
@@ -70,6 +103,7 @@ def table(args, ev):
         said += claims.success_claims(what, {cols[j]: [groups[rows[r]][cols[j]] for r in common] for j in present})
         said.append(f"- C4 ({obs}, {scale}{tag}, all {len(members)} tasks): " + claims.fluctuation_summary(
             [rec for r in members for recs in groups[rows[r]].values() for rec in recs]))
+    lines += [x for x in (paper_row("average", o, cols, ev.subgoals.POLICIES) for o in sorted({r[1] for r in rows})) if x]
     text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n"
     os.makedirs(args.results, exist_ok=True)
     stem = os.path.join(args.results, "table" + (f"_{cli.digest(wanted, 6)}" if wanted else ""))

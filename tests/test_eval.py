@@ -80,6 +80,10 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
     assert "| average (course, 2 of 3 tasks) | state | 0.40 ± 0.20 (worst) | **0.70 ± 0.20** | |" in lines
     assert "| average (course, 1 of 1 tasks) | image | 0.30 ± 0.00 | - | |" in lines
     assert "| average (paper, 0 of 2 tasks) | state | n/a | n/a | |" in lines
+    # the paper's Table I under each task's rows, its marks over the same columns (goal, pds-l1)
+    assert "| *coffee, the paper's* | state | 0.92 ± 0.02 | 0.93 ± 0.04 | |" in lines
+    assert "| *coffee, the paper's* | image | 0.84 ± 0.02 (worst) | **0.97 ± 0.01** | |" in lines
+    assert "| *average, the paper's* | state | 0.64 ± 0.08 (worst) | **0.78 ± 0.05** | |" in lines
     # --where keeps one protocol's rows (README's Table I): here the course state rows only
     only = evaluation.table(evaluation.Table(results=results, where="obs=state,scale=course")).splitlines()
     assert "| average (course, 2 of 3 tasks) | state | 0.40 ± 0.20 (worst) | **0.70 ± 0.20** | |" in only
