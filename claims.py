@@ -140,11 +140,13 @@ def mark_extremes(means, stds):
             int(worst) if m[order[1]] - m[worst] > stds[worst] else None)
 
 
-def marked(stats):
-    """A row's cells (mean ± std), the best bold and the worst marked by Table I's rule."""
+def marked(stats, notes=None):
+    """A row's cells (mean ± std), the best bold and the worst marked by Table I's rule; `notes`, one
+    string per cell (e.g. " (2 seeds)"), follow their cells."""
     have = [j for j, (m, _) in enumerate(stats) if np.isfinite(m)]
     b, w = mark_extremes([stats[j][0] for j in have], [stats[j][1] for j in have])
     text = lambda m, s: "-" if not np.isfinite(m) else f"{m:.2f} ± {s:.2f}"
-    return " | ".join(f"**{text(m, s)}**" if b is not None and j == have[b] else
-                      f"{text(m, s)} (worst)" if w is not None and j == have[w] else text(m, s)
+    notes = notes or [""] * len(stats)
+    return " | ".join((f"**{text(m, s)}**" if b is not None and j == have[b] else
+                       f"{text(m, s)} (worst)" if w is not None and j == have[w] else text(m, s)) + notes[j]
                       for j, (m, s) in enumerate(stats))

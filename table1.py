@@ -78,13 +78,17 @@ def table(args, ev):
     cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
     rows = sorted(groups)
+    seeds = {row: max(len(v) for v in groups[row].values()) for row in rows}   # a complete cell's seeds
     grid = np.full((len(rows), len(cols)), np.nan)
     for r, row in enumerate(rows):
         per = groups[row]
         stats = [ev.summarise(per[p])[:2] if p in per else (np.nan, 0.0) for p in cols]
         grid[r] = [m for m, _ in stats]
         expert = ev.expert_success([o for recs in per.values() for rec in recs for o in rec["rollouts"]])
-        lines.append(f"| {name(*row)} | {row[1]} | " + claims.marked(stats) + f" | {expert:.2f} |")
+        # a cell still being evaluated (fewer seeds than the row's others) says so
+        notes = [f" ({len(per[p])} seed{'s' * (len(per[p]) != 1)})" if p in per and len(per[p]) < seeds[row] else ""
+                 for p in cols]
+        lines.append(f"| {name(*row)} | {row[1]} | " + claims.marked(stats, notes) + f" | {expert:.2f} |")
         if r == len(rows) - 1 or rows[r + 1][:2] != row[:2]:   # the paper's row under the task's last one
             lines += [x for x in [paper_row(row[0], row[1], cols, ev.subgoals.POLICIES)] if x]
     averages = sorted({(row[1], row[2], protocol[row]) for row in rows})

@@ -102,6 +102,18 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
         evaluation.table(evaluation.Table(results=results, where="obs=image", readme=str(readme)))
 
 
+def test_a_cell_with_fewer_seeds_than_its_row_says_so(tmp_path):
+    results = str(tmp_path)
+    for policy, rates in (("goal", [0.5, 0.7]), ("pds-l1", [0.9])):
+        for seed, rate in enumerate(rates):
+            rolls = [{"i": i, "success": int(i < 10 * rate), "steps": 5, "draw": 0, "fluctuations": 0} for i in range(10)]
+            artifacts.write_json(evaluation.cell_path(results, "coffee", "state", policy, "course", "k", seed),
+                                 {"task": "coffee", "obs": "state", "policy": policy, "scale": "course", "seed": seed,
+                                  "outcome": {"task": "coffee", "obs": "state", "policy": policy}, "rollouts": rolls})
+    lines = evaluation.table(evaluation.Table(results=results)).splitlines()
+    assert "| coffee | state | 0.60 ± 0.10 (worst) | **0.90 ± 0.00** (1 seed) | 1.00 |" in lines
+
+
 def test_rows_of_other_settings_are_named_by_what_differs():
     base = {"task": "coffee", "steps": 5000, "train_latent": "posterior", "dataset_fingerprint": "a"}
     settings = {("coffee", "state", "course", "h1"): base,
