@@ -39,6 +39,9 @@ Sections
 
 Run
   python 08_multitask.py --policy pds-l1      # = python 06_eval.py --task multi --policy pds-l1
+  -> a row per policy: success on each task (3 seeds x 10 rollouts), the average, the paper's beside.
+     About 70 min per policy on 2 cores (projected by bench/image_cell.py: a multi-task step is
+     2.4x a single-task features step), after the seven image datasets (~40 min each on one core)
   python 08_multitask.py --obs state --tasks coffee,threading --policy time-1
   python 08_multitask.py table                # results/multitask/table.md from the records
 
@@ -261,9 +264,9 @@ def load_mixture(args, targs):
 
 def balanced_windows(train_set, rng, n):
     """n window starts: a task k ~ U{1..K}, then one of its windows ~ U (each task 1/K of a batch)."""
-    first, count = train_set["task_rows"].T
-    k = rng.integers(len(count), size=n)
-    return first[k] + rng.integers(0, count[k])
+    first, count = train_set["task_rows"].T                                 # (K,), (K,)
+    k = rng.integers(len(count), size=n)                                    # (n,) tasks
+    return first[k] + rng.integers(0, count[k])                             # (n,) window starts
 
 
 def mixture(args):
