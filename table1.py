@@ -78,7 +78,9 @@ def table(args, ev):
     cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
     rows = sorted(groups)
-    seeds = {row: max(len(v) for v in groups[row].values()) for row in rows}   # a complete cell's seeds
+    seeds = {row: max([len(v) for v in groups[row].values()] + [rec.get("args", {}).get("seeds", 0) for v in
+                                                                  groups[row].values() for rec in v]) for row in rows}
+    # a complete cell's seeds: as many as its records were asked for (--seeds), or as its row's fullest cell
     grid = np.full((len(rows), len(cols)), np.nan)
     for r, row in enumerate(rows):
         per = groups[row]

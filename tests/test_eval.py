@@ -112,6 +112,11 @@ def test_a_cell_with_fewer_seeds_than_its_row_says_so(tmp_path):
                                   "outcome": {"task": "coffee", "obs": "state", "policy": policy}, "rollouts": rolls})
     lines = evaluation.table(evaluation.Table(results=results)).splitlines()
     assert "| coffee | state | 0.60 ± 0.10 (worst) | **0.90 ± 0.00** (1 seed) | 1.00 |" in lines
+    # records that say how many seeds they were asked for (--seeds 3): both cells are incomplete
+    for path in glob.glob(os.path.join(results, "cells", "*.json")):
+        artifacts.write_json(path, {**artifacts.read_json(path), "args": {"seeds": 3}})
+    lines = evaluation.table(evaluation.Table(results=results)).splitlines()
+    assert "| coffee | state | 0.60 ± 0.10 (worst) (2 seeds) | **0.90 ± 0.00** (1 seed) | 1.00 |" in lines
 
 
 def test_rows_of_other_settings_are_named_by_what_differs():
