@@ -151,7 +151,8 @@ class Agent:
     The networks are rebuilt from the configuration the checkpoint stores."""
 
     def __init__(self, ckpt_path, device="cpu", sample=False, decode=True, task=None):
-        torch.set_flush_denormal(True)   # task: the one it acts in (a multi-task Agent, 08, needs it)   # trained weights: denormal arithmetic is slow on CPUs
+        torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
+        # task: the one it acts in (unused here; 08's multi-task Agent needs it)
         ck = training.load_checkpoint(ckpt_path, device)
         self.args, self.stats, self.env_args = cli.from_dict(training.Args, ck["args"]), ck["stats"], ck["env_args"]
         self.mode = training.mode(self.args)       # state | image (frames in, frames decoded) | features

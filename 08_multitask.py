@@ -269,9 +269,10 @@ def balanced_windows(train_set, rng, n):
     return first[k] + rng.integers(0, count[k])                             # (n,) window starts
 
 
-def mixture(args):
-    """05's `source` of a multi-task run: make the mixture, load it, draw balanced batches."""
-    return (lambda targs: make_mixture(args), lambda targs: load_mixture(args, targs), balanced_windows)
+def mixture(args, made=None):
+    """05's `source` of a multi-task run: make the mixture (or take `made`, make_mixture's return, when the
+    caller made it already), load it, draw balanced batches."""
+    return (lambda targs: made or make_mixture(args), lambda targs: load_mixture(args, targs), balanced_windows)
 
 
 # ============================================================================ 3. The multi-task agent
@@ -306,13 +307,13 @@ def evaluate(args):
     {task: records}. Records: <results>/multitask/cells, one per task and seed."""
     args = resolve(args)
     targs = train_args(args)
-    make_mixture(args)                                  # the records key on the manifest's hash
+    made = make_mixture(args)                           # the records key on the manifest's hash
     outcome, key = evaluation.record_key(args, targs.dataset)
     cells = os.path.join(args.results, "multitask")
     paths = {t: [evaluation.cell_path(cells, t, args.obs, args.policy, args.scale, key, s) for s in range(args.seeds)]
              for t in task_list(args)}
     if not all(os.path.exists(p) for ps in paths.values() for p in ps):
-        training.train(targs, mixture(args))            # a no-op when the checkpoint is complete
+        training.train(targs, mixture(args, made))      # a no-op when the checkpoint is complete
     ckpt = os.path.join(targs.run, "checkpoint.pt")
     with open(os.path.join(targs.run, "losses.csv")) as f:   # the training's wall time, whoever trained it
         train_s = float(list(csv.DictReader(f))[-1]["time_s"])
