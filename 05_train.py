@@ -43,6 +43,7 @@ import torch
 from tqdm import tqdm
 
 import artifacts
+import bc_encoder
 import cli
 import mimicgen
 import tasks
@@ -53,7 +54,7 @@ subgoals = importlib.import_module("02_subgoals")
 cvae = importlib.import_module("03_cvae")
 gmm_rnn = importlib.import_module("04_policy")
 UserError = data.UserError
-SubgoalArgs, PlannerArgs, PolicyArgs = subgoals.Args, cvae.Args, gmm_rnn.Args   # nested below
+SubgoalArgs, PlannerArgs, PolicyArgs, BCArgs = subgoals.Args, cvae.Args, gmm_rnn.Args, bc_encoder.Args   # nested below
 
 
 # ============================================================================ 1. Configuration
@@ -65,8 +66,9 @@ class Args:
     obs: str = "state"
     """state | image"""
     image_encoder: str = "joint"
-    """image obs: joint (the encoders train with the planner and policy, the paper's) | frozen (the dataset's VIP
-    encoder, frozen, its per-frame features cached: a step costs about a state step; the course scale's)"""
+    """image obs: joint (the encoders train with the planner and policy, the paper's) | bc (one encoder per dataset,
+    pretrained by behaviour cloning (bc_encoder.py), then frozen, its per-frame features cached: a step costs about
+    a state step; the course scale's) | frozen (the same with the dataset's VIP encoder: the course's first, weaker)"""
     policy: str = "pds-l1"
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too)"""
     scale: str = "paper"
@@ -110,12 +112,13 @@ class Args:
     subgoals: SubgoalArgs = field(default_factory=SubgoalArgs)      # 02_subgoals.Args
     planner: PlannerArgs = field(default_factory=PlannerArgs)        # 03_cvae.Args
     policy_net: PolicyArgs = field(default_factory=PolicyArgs)       # 04_policy.Args
+    bc: BCArgs = field(default_factory=BCArgs)                       # bc_encoder.Args (--image-encoder bc)
 
 
 # The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
 SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
     "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "image_encoder": "frozen",
+    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "image_encoder": "bc",
                "planner": {"hidden": (256, 256), "gan_weight": 0.0},
                "policy_net": {"hidden": 256, "image_hidden": 400}},
 }
@@ -134,7 +137,7 @@ TRAIN_LATENTS = cvae.LATENTS[:3]    # posterior, detached, prior ("mode" is the 
 def resolve(args):
     """Names made canonical (paper spellings, MimicGen env names), once, where a user gives them."""
     for flag, value, choices in (("--obs", args.obs, ("state", "image")), ("--demos-from", args.demos_from, ("generated", "scripted")),
-                                 ("--image-encoder", args.image_encoder, ("joint", "frozen")),
+                                 ("--image-encoder", args.image_encoder, ("joint", "bc", "frozen")),
                                  ("--train-latent", args.train_latent, TRAIN_LATENTS)):
         if value not in choices:
             raise UserError(f"unknown {flag} {value!r}; choose one of: {', '.join(choices)}.")
@@ -142,7 +145,7 @@ def resolve(args):
 
 
 def mode(args):
-    """What the networks see: state; image frames (encoders trained jointly); features (frozen VIP, docs/models.md)."""
+    """What the networks see: state; image frames (encoders trained jointly); features (a frozen encoder's, docs/models.md)."""
     return "state" if args.obs == "state" else "image" if args.image_encoder == "joint" else "features"
 
 
@@ -180,8 +183,8 @@ def prepare(args):
     if n != args.demos:   # not an error (a MimicGen file has its own count), but never silent
         print(f"note: {args.dataset} holds {n} demos; --demos {args.demos} only sizes a new collection")
     defs = subgoals.parts(args.policy)
-    if args.obs == "image" and (defs or mode(args) == "features"):   # trains the VIP encoder: the image
-        defs = defs + list(subgoals.VISUAL)                            # planner's starts from it (Sec. IV-B)
+    if args.obs == "image" and (defs and mode(args) == "image" or args.image_encoder == "frozen"):
+        defs = defs + list(subgoals.VISUAL)   # trains the VIP encoder: the image planner's starts from it (Sec. IV-B)
     subgoals.label(args.dataset, args.subgoals, args.device, defs)   # a no-op when up to date
     return env_args
 
@@ -192,8 +195,8 @@ def load_split(args, split="train", feats=None, dataset=None):
     demos hold both cameras' frozen features (feats: {demo: features}, when the caller has read them)."""
     image, dataset = mode(args) == "image", dataset or args.dataset
     demos = data.load_demos(dataset, data.LOW_DIM_KEYS + (data.IMAGE_KEYS if image else []), split)
-    if mode(args) == "features" and demos:   # DEVIATION (course image mode): the frozen VIP encoder's features
-        feats = feats or vip.features(dataset, vip.load_weights(vip.weights_path(dataset))[0], args.device)
+    if mode(args) == "features" and demos:   # DEVIATION (course image mode): a frozen encoder's features
+        feats = feats or bc_encoder.frozen_features(args, dataset)
         for n, d in demos.items():
             d["obs"][vip.FEATURES] = feats[n]                                # (T, C F)
     return demos, subgoals.load_labels(dataset, subgoals.parts(args.policy)) if demos else {}
@@ -367,8 +370,8 @@ def matching_checkpoint(args, path):
 
 def load_training(args):
     """(train set, validation set, stats, the frozen encoder's weights or None) of one task's dataset."""
-    weights = vip.load_weights(vip.weights_path(args.dataset))[0] if mode(args) == "features" else None
-    feats = vip.features(args.dataset, weights, args.device) if weights is not None else None   # read once
+    weights = bc_encoder.frozen_weights(args, args.dataset) if mode(args) == "features" else None
+    feats = bc_encoder.frozen_features(args, args.dataset, weights) if weights is not None else None   # read once
     train_set, stats = load_arrays(args, "train", feats=feats)
     return train_set, load_arrays(args, "valid", stats, feats)[0], stats, weights
 

@@ -31,7 +31,7 @@ Run
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py, claims.py, trial_goals.py
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py, trial_goals.py, bc_encoder.py
 (table1.py for `table`, videos.py for --video, raysweep.py for --backend ray); imported by 07.
 """
 import contextlib
@@ -49,7 +49,7 @@ import torch
 from tqdm import tqdm
 
 import artifacts
-import claims
+import bc_encoder
 import cli
 import mimicgen
 import trial_goals
@@ -185,7 +185,7 @@ class Agent:
         demos = data.load_demos(self.args.dataset, data.LOW_DIM_KEYS, split)
         if self.mode != "features":
             return {n: data.obs_vector(d["obs"], self.stats, data.LOW_DIM_KEYS) for n, d in demos.items()}
-        feats = vip.features(self.args.dataset, self.models["frames"].frame.state_dict())
+        feats = bc_encoder.frozen_features(self.args, self.args.dataset, self.models["frames"].frame.state_dict())
         return {n: data.obs_vector({vip.FEATURES: feats[n]}, self.stats, [vip.FEATURES]) for n in demos}
 
     def reset(self, goal_obs):

@@ -21,8 +21,10 @@ every task with 06's seeded rollouts. What the paper leaves open, and our choice
   themselves (7 x 100 demos) and nothing new is generated; l_t is 7 x 64 wide.
 - **Balanced sampling.** Each window of a batch draws a task uniformly, then one of that
   task's windows uniformly, so a long task (Kitchen) weighs no more than a short one.
-- **One encoder, one normalisation.** The frames go through one frozen VIP encoder trained on
-  the mixture's agentview frames. The tasks' own encoders would tell the policy the task. The
+- **One encoder, one normalisation.** The frames go through one frozen encoder, pretrained by
+  behaviour cloning on the mixture (bc_encoder.py; an equal share of every task's training
+  frames), or with `--image-encoder frozen` VIP's on the mixture's agentview frames. The
+  tasks' own encoders would tell the policy the task. The
   statistics are the mixture's, each task weighted equally, as it is sampled. Per-task
   statistics would need the task at test time, and the policy knows the task only through its
   observation and goal, as in the paper.
@@ -45,7 +47,7 @@ Run
   python 08_multitask.py --obs state --tasks coffee,threading --policy time-1
   python 08_multitask.py table                # results/multitask/table.md from the records
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, 06_eval.py, vip.py.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, 06_eval.py, vip.py, bc_encoder.py.
 """
 import csv
 import dataclasses
@@ -58,6 +60,7 @@ import numpy as np
 import torch
 
 import artifacts
+import bc_encoder
 import cli
 import mimicgen
 import vip
@@ -99,8 +102,9 @@ MIMICGEN_TASKS = tuple(sorted(("coffee", "coffee_preparation", "hammer_cleanup",
 # On top of 06's scales. factor 0: the number of tasks (course, DEVIATION above) or 10 (paper).
 # "Each policy is evaluated in each environment over 300 rounds": 3 seeds x 100 (paper); 3 x 10 (course).
 # DEVIATION: frozen features at both scales (the joint encoders do not fit here, see above).
-MULTI_SCALES = {"course": {"rollouts": 10, "image_encoder": "frozen"},
-                "paper": {"seeds": 3, "rollouts": 100, "image_encoder": "frozen"}}
+MULTI_SCALES = {"course": {"rollouts": 10, "image_encoder": "bc"},
+                "paper": {"seeds": 3, "rollouts": 100, "image_encoder": "bc"}}
+BC_FRAMES = 8000    # each task's share of the shared BC encoder's training frames (equal, and bounded in memory)
 PAPER_FACTOR = 10
 PAPER = {"goal": "0.23 ± 0.03", "time-1": "0.29 ± 0.03", "pds-v1": "0.38 ± 0.03", "pds-l1": "0.30 ± 0.02",
          "pds-t2": "0.28", "pds-v2": "0.28"}   # Sec. V-E's averages; the other single ones: "similar to the baseline"
@@ -115,9 +119,9 @@ def resolve(args):
     import tasks
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown --obs {args.obs!r}; choose image or state.")
-    if args.obs == "image" and args.image_encoder != "frozen":
-        raise UserError("a multi-task image run trains on frozen features only (--image-encoder frozen): seven "
-                        "tasks' frames, with their encoders trained, do not fit in memory here.")
+    if args.obs == "image" and args.image_encoder not in ("bc", "frozen"):
+        raise UserError("a multi-task image run trains on frozen features only (--image-encoder bc or frozen): "
+                        "seven tasks' frames, with their encoders trained, do not fit in memory here.")
     names = MIMICGEN_TASKS if args.tasks == "all" else sorted({tasks.resolve(t) for t in args.tasks.split(",")})
     if len(names) < 2 or any(t not in mimicgen.SUBTASKS or t.startswith("push") for t in names):
         raise UserError(f"--tasks must name at least two of {', '.join(MIMICGEN_TASKS)} (got {args.tasks!r}); "
@@ -185,25 +189,39 @@ def make_mixture(args):
     if artifacts.read(path, artifacts.read_json, "mixture manifest") != manifest:
         artifacts.write_json(path, manifest)
     if args.obs == "image":
-        shared_encoder(path, manifest, args.subgoals, args.device)
+        shared_weights(path, manifest, args)
     return {"members": members, "env_args": env_args}
 
 
-def shared_encoder(path, manifest, cfg, device="cpu"):
-    """VIP (vip.py) trained once on every member's training frames (agentview), beside the manifest."""
-    def frames():   # read only when the encoder has to be trained
+def shared_weights(path, manifest, args):
+    """The shared frozen encoder's FrameEncoder weights, trained once beside the manifest `path`: BC-pretrained
+    (bc_encoder.py) on BC_FRAMES random training frames of each task, or VIP (vip.py) on every agentview frame."""
+    def frames():   # read only when the VIP encoder has to be trained
         out = {}
         for task, m in manifest["members"].items():
             with data.open_dataset(m["dataset"]) as f:
                 names = data.masks(f)["train"]
             out.update({f"{task}/{n}": x for n, x in vip.frames(m["dataset"], names).items()})
         return out
-    return vip.encoder(path, frames, cfg, device)
+
+    def shares():   # the same for BC: one pseudo-demo per task, its frames drawn from all its training steps
+        rng, out = np.random.default_rng(args.seed), {}
+        for task, m in manifest["members"].items():
+            demos = bc_encoder.dataset_demos(m["dataset"])
+            pool = {k: np.concatenate([d["obs"][k] for d in demos.values()]) for k in next(iter(demos.values()))["obs"]}
+            actions = np.concatenate([d["actions"] for d in demos.values()])
+            pick = np.sort(rng.choice(len(actions), min(BC_FRAMES, len(actions)), replace=False))
+            out[task] = {"obs": {k: v[pick] for k, v in pool.items()}, "actions": actions[pick]}
+        return out
+    if args.image_encoder == "bc":
+        return bc_encoder.encoder_weights(path, shares, args.subgoals.vip_dim, args.bc, args.seed, args.device)
+    return vip.encoder(path, frames, args.subgoals, args.device).state_dict()
 
 
-def features_cache(member, manifest):
-    """Where a member's features through the shared encoder are kept (its own features stay its own)."""
-    return f"{os.path.splitext(member)[0]}.{os.path.splitext(os.path.basename(manifest))[0]}.features.hdf5"
+def features_cache(member, manifest, kind="bc"):
+    """Where a member's features through the shared encoder (of `kind`, 05's --image-encoder) are kept."""
+    return (f"{os.path.splitext(member)[0]}.{os.path.splitext(os.path.basename(manifest))[0]}"
+            f"{'.bc' if kind == 'bc' else ''}.features.hdf5")
 
 
 def object_width(manifest):
@@ -237,9 +255,10 @@ def load_mixture(args, targs):
     names `<task>/<demo>`, the tasks in order, and each task's window rows for the balanced draw."""
     manifest = artifacts.read(targs.dataset, artifacts.read_json, "mixture manifest")
     features = training.mode(targs) == "features"
-    weights = vip.load_weights(vip.weights_path(targs.dataset))[0] if features else None
+    weights = shared_weights(targs.dataset, manifest, targs) if features else None
     width = None if features else object_width(manifest)
-    feats = {t: vip.features(m["dataset"], weights, targs.device, features_cache(m["dataset"], targs.dataset))
+    feats = {t: vip.features(m["dataset"], weights, targs.device,
+                                 features_cache(m["dataset"], targs.dataset, targs.image_encoder))
              for t, m in manifest["members"].items()} if features else {}
     split_sets, stats = {}, None
     for split in ("train", "valid"):
@@ -297,7 +316,7 @@ class MultiAgent(evaluation.Agent):
             return {n: data.obs_vector(pad_object(d["obs"], self.width), self.stats, data.LOW_DIM_KEYS)
                     for n, d in demos.items()}
         feats = vip.features(self.member, self.models["frames"].frame.state_dict(),
-                             path=features_cache(self.member, self.args.dataset))
+                             path=features_cache(self.member, self.args.dataset, self.args.image_encoder))
         return {n: data.obs_vector({vip.FEATURES: feats[n]}, self.stats, [vip.FEATURES]) for n in demos}
 
 

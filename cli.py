@@ -84,6 +84,8 @@ def outcome(args, drop=()):
             "results", "video", "overwrite", "data_dir", *drop}
     if getattr(args, "obs", None) == "state":
         skip.add("image_encoder")      # how frames are encoded is no part of a state run (05's --image-encoder)
+    if getattr(args, "image_encoder", "bc") != "bc" or getattr(args, "obs", None) == "state":
+        skip.add("bc")                 # the BC-pretrained encoder's settings (bc_encoder.py) matter to it only
     out = {}
     for k, v in dataclasses.asdict(args).items():
         if k not in skip:

@@ -31,6 +31,7 @@ import torch
 from tqdm import tqdm
 
 import artifacts
+import bc_encoder
 import cli
 import tasks
 import vip
@@ -90,7 +91,7 @@ def train_inverse(frames, feats, steps, seed=0, batch=32):
     return {"decoder": dec.state_dict(), "mean": mu.tolist(), "std": sd.tolist(), "steps": steps, "seed": seed}
 
 
-def inverse(dataset, weights, steps, seed=0):
+def inverse(dataset, weights, steps, seed=0, cache=None):
     """The dataset's inversion decoder for the encoder `weights`: loaded if it was trained on
     this dataset, encoder and settings, else trained and saved (`<stem>.inverse.pt`)."""
     path = os.path.splitext(dataset)[0] + ".inverse.pt"
@@ -98,7 +99,7 @@ def inverse(dataset, weights, steps, seed=0):
     with artifacts.locked(path):
         got = artifacts.read(path, lambda p: torch.load(p, weights_only=True), "inversion decoder")
         if got is None or got["fingerprint"] != fp:
-            feats = vip.features(dataset, weights)
+            feats = vip.features(dataset, weights, path=cache)   # cache: the encoder kind's features file
             demos = data.load_demos(dataset, [vip.CAMERA], "train")
             frames = np.concatenate([d["obs"][vip.CAMERA] for d in demos.values()])
             got = {**train_inverse(frames, agentview(np.concatenate([feats[n] for n in demos])), steps, seed),
@@ -153,7 +154,9 @@ def figure(args):
             raise data.UserError(f"{policy}: the figure needs a course image run with a planner (frozen features).")
         rows.append((policy, agent))
     dataset = rows[0][1].args.dataset
-    decode = inverse(dataset, rows[0][1].models["frames"].frame.state_dict(), args.inverse_steps, args.seed)
+    agent = rows[0][1]
+    decode = inverse(dataset, agent.models["frames"].frame.state_dict(), args.inverse_steps, args.seed,
+                     bc_encoder.features_cache(agent.args, dataset))
     demos = data.load_demos(dataset, data.LOW_DIM_KEYS + data.IMAGE_KEYS, "valid") or \
         data.load_demos(dataset, data.LOW_DIM_KEYS + data.IMAGE_KEYS, "train")
     name = sorted(demos, key=data.demo_sort_key)[min(args.demo, len(demos) - 1)]

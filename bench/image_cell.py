@@ -6,9 +6,12 @@ same run, and the cell's projected wall time on this machine.
 
 Training steps (pds-l1 at the course scale, best of `rounds`, interleaved):
   state     the state cell's step (batch 64): the reference
-  features  the course image step: both cameras' frozen VIP features, cached (batch 64)
+  features  the course image step: both cameras' frozen features, cached (batch 64); timed on the
+            VIP encoder's features, which cost the same as the BC-pretrained encoder's (same network)
   joint     the paper's image step, encoders trained jointly (image batch 16, GAN off as at course)
   multi     the multi-task step of 08_multitask.py at the course scale: features, l_t 7 x 64 wide
+  bc        one update of the BC pretraining of the course's frozen encoder (bc_encoder.py): once
+            per dataset, shared by its ten cells, like the labels
 Rollouts (each of `workers` processes one core, as 06_eval.py's, all at once):
   agent     an image env step with the features agent acting (render both cameras, encode, plan, act)
   random    the same env stepped with random actions: the rendering alone, the reference
@@ -17,7 +20,8 @@ Rollouts (each of `workers` processes one core, as 06_eval.py's, all at once):
 Projection: 5000 training steps + 60 rollouts (3 seeds x 20), each its goal plus every step
 to the task's horizon (the worst case, every rollout failing), the rollouts spread over
 `--workers` processes. Target: at most 25 min. Data preparation (generation, labelling, the
-features cache) is once per task and not in a cell. Also projected: a course multi-task cell
+BC-pretrained encoder, the features cache) is once per task and not in a cell; the BC
+pretraining's projected time is printed beside it. Also projected: a course multi-task cell
 (5000 multi steps + 3 x 10 rollouts on each of the seven tasks, each to its horizon, at the
 Coffee agent's step cost). Asserts nothing.
 Without --dataset present, 3 scripted image demos are collected into a temporary folder.
@@ -54,6 +58,17 @@ def train_step(args):
         loss.backward()
         opt.step()
     return step
+
+
+def bc_update(dataset, demos=20):
+    """A function doing one update of bc_encoder's pretraining (the course's settings) on `demos` demos."""
+    import bc_encoder
+    cfg = T.at_scale("course", obs="image").bc
+    got = bc_encoder.dataset_demos(dataset)
+    a = bc_encoder.arrays({n: got[n] for n in list(got)[:demos]})
+    net = bc_encoder.BCNet(T.SubgoalArgs().vip_dim, a["proprio"].shape[1], a["actions"].shape[1], cfg.hidden)
+    opt, rng = torch.optim.Adam(net.parameters(), lr=cfg.lr), np.random.default_rng(0)
+    return lambda: bc_encoder.update(net, opt, a, cfg, rng), cfg
 
 
 def seconds_per(fn, n):
@@ -101,7 +116,7 @@ def main():
         D.collect(D.Args(task=a.task, n=3, images=True, workers=min(a.workers, 3), out=a.dataset))
     common = dict(task=a.task, policy="pds-l1", dataset=a.dataset, subgoals={"vip_steps": vip_steps})
     cfg = {"state": T.at_scale("course", obs="state", **common),       # the same demos, read as state
-           "features": T.at_scale("course", obs="image", **common),
+           "features": T.at_scale("course", obs="image", image_encoder="frozen", **common),
            "joint": T.at_scale("course", obs="image", image_encoder="joint", **common)}
     base = cfg["features"].planner
     cfg["multi"] = dataclasses.replace(cfg["features"], planner=dataclasses.replace(base, latent=7 * base.latent))
@@ -109,6 +124,7 @@ def main():
         T.prepare(args) if k != "multi" else None                    # labels (and, for images, the VIP encoder); a no-op when up to date
     torch.set_num_threads(1)
     steps = {k: train_step(v) for k, v in cfg.items()}
+    steps["bc"], bc_cfg = bc_update(a.dataset)
     best = {k: np.inf for k in steps}
     for _ in range(a.rounds):
         for k, fn in steps.items():
@@ -132,6 +148,8 @@ def main():
     print(f"joint / features step  = {best['joint'] / best['features']:.0f}x   (what the frozen features save)")
     print(f"agent / random env step = {agent / rand:.2f}x   (rendering both cameras is the rest)")
     print(f"unrendered / rendered goal = {fast / slow:.2f}x")
+    print(f"BC-pretrained encoder (once per dataset): {bc_cfg.updates} updates x {1e3 * best['bc']:.0f} ms = "
+          f"{bc_cfg.updates * best['bc'] / 60:.1f} min, {bc_cfg.updates * best['bc'] / 600:.1f} min per cell of ten")
     print(f"projected course image cell: train {train_min:.1f} min + evaluate {eval_min:.1f} min (every rollout to "
           f"the {H}-step horizon) = {train_min + eval_min:.1f} min   (target <= 25)")
     horizons = [tasks.get(t)[0].horizon_default for t in importlib.import_module("08_multitask").MIMICGEN_TASKS]

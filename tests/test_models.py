@@ -11,6 +11,7 @@ import pytest
 import torch
 import torch.distributions as td
 
+import bc_encoder
 import cli
 
 from conftest import ROOT
@@ -268,22 +269,28 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
 
 
 @pytest.mark.slow
-def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_them(data, tmp_path):
-    """The course image mode: the cached features of every frame are the VIP encoder applied to
-    that frame alone, camera by camera; a 3-step run trains on them with a state-sized batch,
-    keeps the encoder in its checkpoint, and its Agent encodes a fresh observation's frames to
-    the cached row; the goal baseline works the same way."""
+@pytest.mark.parametrize("kind", ["bc", "frozen"])
+def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_them(data, tmp_path, kind):
+    """The course image mode, with either frozen encoder (bc: pretrained by behaviour cloning, the
+    course's; frozen: VIP's): the cached features of every frame are the encoder applied to that
+    frame alone, camera by camera; a 3-step run trains on them with a state-sized batch, keeps the
+    encoder in its checkpoint, and its Agent encodes a fresh observation's frames to the cached row;
+    the goal baseline works the same way."""
     subgoals, vip = importlib.import_module("02_subgoals"), importlib.import_module("vip")
     path = str(tmp_path / "img.hdf5")
     eps = synthetic_image_file(data, path)
-    frozen = dict(task="coffee", obs="image", dataset=path, steps=3, log_every=1, subgoals={"vip_steps": 3})
+    frozen = dict(task="coffee", obs="image", dataset=path, steps=3, log_every=1, subgoals={"vip_steps": 3},
+                  bc={"updates": 3}, image_encoder=kind)
     args = training.at_scale("course", policy="pds-l1", run=str(tmp_path / "pds"), **frozen)
-    assert args.image_encoder == "frozen" and training.mode(args) == "features"      # the course scale's
+    assert training.at_scale("course", obs="image").image_encoder == "bc" and training.mode(args) == "features"
     ckpt = training.train(args)
-    weights = vip.load_weights(vip.weights_path(path))[0]
+    made = bc_encoder.weights_path(path) if kind == "bc" else vip.weights_path(path)
+    weights = torch.load(made, weights_only=True)["encoder"]                 # what training made beside the data
+    torch.testing.assert_close(bc_encoder.frozen_weights(args, path), weights)   # and reads back, not retrains
     enc = subgoals.FrameEncoder(32)
     enc.load_state_dict(weights)
-    cache = vip.features(path, weights)
+    cache = vip.features(path, weights, path=bc_encoder.features_cache(args, path))
+    assert os.path.exists(bc_encoder.features_cache(args, path))
     with torch.no_grad():   # the demo's frames one at a time, each camera on its own
         for n, ep in zip(sorted(cache), eps):
             one = lambda k, t: enc(torch.as_tensor(ep["obs"][k][t:t + 1]))[0].numpy()
@@ -354,7 +361,7 @@ def test_fig4_inversion_decoder_and_panels(data, tmp_path, monkeypatch):
     eps = synthetic_image_file(data, path)
     run = str(tmp_path / "pds")
     ckpt = training.train(training.at_scale("course", task="coffee", obs="image", policy="pds-l1", dataset=path, run=run,
-                                            steps=2, subgoals={"vip_steps": 3}))
+                                            steps=2, subgoals={"vip_steps": 3}, bc={"updates": 3}))
     agent = evaluation.Agent(ckpt)
     weights = agent.models["frames"].frame.state_dict()
     f = np.arange(64.0)
