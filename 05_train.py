@@ -12,7 +12,7 @@ follows
 The policy's l_t is a prior sample, as at rollout (06's `Agent`): our measured choice over the
 posterior's latent (docs/models.md). The goal baseline has no planner. Image observations train
 their encoders jointly (the paper's; `--image-encoder joint`); the course scale freezes the VIP
-encoder and trains on its cached per-frame features (docs/models.md).
+encoder and trains on its cached per-frame features (docs/models.md; `--image-encoder bc`: bc_encoder.py's).
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
 `planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
@@ -66,9 +66,9 @@ class Args:
     obs: str = "state"
     """state | image"""
     image_encoder: str = "joint"
-    """image obs: joint (the encoders train with the planner and policy, the paper's) | bc (one encoder per dataset,
-    pretrained by behaviour cloning (bc_encoder.py), then frozen, its per-frame features cached: a step costs about
-    a state step; the course scale's) | frozen (the same with the dataset's VIP encoder: the course's first, weaker)"""
+    """image obs: joint (the encoders train with the planner and policy, the paper's) | frozen (the dataset's VIP
+    encoder, frozen, its per-frame features cached: a step costs about a state step; the course scale's) | bc (the
+    same with an encoder pretrained by behaviour cloning on the dataset, bc_encoder.py; docs/models.md)"""
     policy: str = "pds-l1"
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too)"""
     scale: str = "paper"
@@ -118,7 +118,7 @@ class Args:
 # The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
 SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
     "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "image_encoder": "bc",
+    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "image_encoder": "frozen",
                "planner": {"hidden": (256, 256), "gan_weight": 0.0},
                "policy_net": {"hidden": 256, "image_hidden": 400}},
 }

@@ -21,10 +21,10 @@ every task with 06's seeded rollouts. What the paper leaves open, and our choice
   themselves (7 x 100 demos) and nothing new is generated; l_t is 7 x 64 wide.
 - **Balanced sampling.** Each window of a batch draws a task uniformly, then one of that
   task's windows uniformly, so a long task (Kitchen) weighs no more than a short one.
-- **One encoder, one normalisation.** The frames go through one frozen encoder, pretrained by
-  behaviour cloning on the mixture (bc_encoder.py; an equal share of every task's training
-  frames), or with `--image-encoder frozen` VIP's on the mixture's agentview frames. The
-  tasks' own encoders would tell the policy the task. The
+- **One encoder, one normalisation.** The frames go through one frozen VIP encoder trained on
+  the mixture's agentview frames (`--image-encoder bc`: one pretrained by behaviour cloning on
+  an equal share of every task's training frames, bc_encoder.py). The tasks' own encoders would
+  tell the policy the task. The
   statistics are the mixture's, each task weighted equally, as it is sampled. Per-task
   statistics would need the task at test time, and the policy knows the task only through its
   observation and goal, as in the paper.
@@ -102,8 +102,8 @@ MIMICGEN_TASKS = tuple(sorted(("coffee", "coffee_preparation", "hammer_cleanup",
 # On top of 06's scales. factor 0: the number of tasks (course, DEVIATION above) or 10 (paper).
 # "Each policy is evaluated in each environment over 300 rounds": 3 seeds x 100 (paper); 3 x 10 (course).
 # DEVIATION: frozen features at both scales (the joint encoders do not fit here, see above).
-MULTI_SCALES = {"course": {"rollouts": 10, "image_encoder": "bc"},
-                "paper": {"seeds": 3, "rollouts": 100, "image_encoder": "bc"}}
+MULTI_SCALES = {"course": {"rollouts": 10, "image_encoder": "frozen"},
+                "paper": {"seeds": 3, "rollouts": 100, "image_encoder": "frozen"}}
 BC_FRAMES = 8000    # each task's share of the shared BC encoder's training frames (equal, and bounded in memory)
 PAPER_FACTOR = 10
 PAPER = {"goal": "0.23 ± 0.03", "time-1": "0.29 ± 0.03", "pds-v1": "0.38 ± 0.03", "pds-l1": "0.30 ± 0.02",

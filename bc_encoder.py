@@ -1,15 +1,16 @@
-"""The course image mode's frozen frame encoder, pretrained by behaviour cloning (docs/models.md).
+"""A frozen frame encoder for the course image mode, pretrained by behaviour cloning (docs/models.md).
 
 The paper trains each image policy's frame encoder jointly with its planner and policy
 (Sec. IV-B). On a 2-core CPU that costs seconds a step, so the course scale freezes one
 encoder per dataset and trains every policy on its cached per-frame features (05's features
-mode). Which frozen encoder matters: the first course encoder, the dataset's VIP embedder
-(vip.py), was trained on the agentview frames with VIP's temporal-distance objective. Its
-features place the Coffee pod to about 3 cm (a linear probe, docs/models.md), the image
-policies on them grasped the pod and never inserted it, and the hand camera's frames went
-through an encoder that had never seen one.
+mode). The course default freezes the dataset's VIP embedder (vip.py), trained on the
+agentview frames with VIP's temporal-distance objective: the hand camera's frames go through
+an encoder that never saw one, and nothing in its objective is about control. Its image
+policies on Coffee grasp the pod and never insert it.
 
-This file gives the frozen encoder a training signal that is about control: the same
+This file is the alternative, `--image-encoder bc`: a frozen encoder whose training signal is
+about control. It did not do better where it was measured (docs/models.md, "Which frozen
+encoder"), so it is an option, not the default. It is the same
 FrameEncoder (vip.py's four stride-2 convolutions), applied to both cameras as 03's
 CameraEncoder applies it, with a small head that reads [both cameras' features, proprio]
 and regresses the demonstrated action (mean squared error), on random-shift augmented frames
@@ -18,7 +19,7 @@ training sees (frames, proprio, actions) and nothing privileged; after it the he
 dropped and the encoder is frozen for all ten definitions alike, so the comparison between
 definitions stays fair.
 
-    DEVIATION (course image mode, `--image-encoder bc`): the encoder learns from the action loss
+    DEVIATION (`--image-encoder bc`): the encoder learns from the action loss
     of a goal-free behaviour-cloning head, once per dataset, instead of from each policy's own
     losses; it is then frozen.
 

@@ -141,7 +141,7 @@ def test_the_scales_are_overrides_of_the_chapter_defaults():
     assert paper.planner == cvae.Args() and paper.policy_net == gmm_rnn.Args() and paper.subgoals == subgoals.Args()
     changed = {f.name for f in dataclasses.fields(training.Args) if getattr(paper, f.name) != getattr(course, f.name)}
     assert changed == {"scale", "steps", "lr", "demos", "batch", "image_encoder", "planner", "policy_net"}
-    assert (paper.image_encoder, course.image_encoder) == ("joint", "bc")
+    assert (paper.image_encoder, course.image_encoder) == ("joint", "frozen")
     assert course.planner == dataclasses.replace(cvae.Args(), hidden=(256, 256), gan_weight=0.0)
     assert course.policy_net == dataclasses.replace(gmm_rnn.Args(), hidden=256, image_hidden=400)
     # a flag overrides the scale: the command line starts from at_scale, then parses

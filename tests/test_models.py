@@ -271,8 +271,8 @@ def test_image_run_starts_from_the_vip_encoder_and_acts(data, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["bc", "frozen"])
 def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_them(data, tmp_path, kind):
-    """The course image mode, with either frozen encoder (bc: pretrained by behaviour cloning, the
-    course's; frozen: VIP's): the cached features of every frame are the encoder applied to that
+    """The course image mode, with either frozen encoder (frozen: VIP's, the course's; bc: pretrained
+    by behaviour cloning): the cached features of every frame are the encoder applied to that
     frame alone, camera by camera; a 3-step run trains on them with a state-sized batch, keeps the
     encoder in its checkpoint, and its Agent encodes a fresh observation's frames to the cached row;
     the goal baseline works the same way."""
@@ -282,7 +282,7 @@ def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_the
     frozen = dict(task="coffee", obs="image", dataset=path, steps=3, log_every=1, subgoals={"vip_steps": 3},
                   bc={"updates": 3}, image_encoder=kind)
     args = training.at_scale("course", policy="pds-l1", run=str(tmp_path / "pds"), **frozen)
-    assert training.at_scale("course", obs="image").image_encoder == "bc" and training.mode(args) == "features"
+    assert training.at_scale("course", obs="image").image_encoder == "frozen" and training.mode(args) == "features"
     ckpt = training.train(args)
     made = bc_encoder.weights_path(path) if kind == "bc" else vip.weights_path(path)
     weights = torch.load(made, weights_only=True)["encoder"]                 # what training made beside the data

@@ -74,33 +74,41 @@ def two_task_images(data, folder, L=20):
 
 
 @pytest.mark.slow
-def test_a_two_task_run_trains_on_the_shared_encoder_and_acts_in_both_tasks(data, tmp_path, monkeypatch):
-    """Frozen features: one encoder, BC-pretrained on an equal share of both tasks' frames, makes every
-    member's features (the encoder on a fresh frame equals its cached row), the checkpoint keeps it, l_t
-    is K x 64 wide, and the one agent acts in each task; the state variant pads the narrower task's objects."""
+@pytest.mark.parametrize("kind", ["frozen", "bc"])
+def test_a_two_task_run_trains_on_the_shared_encoder_and_acts_in_both_tasks(data, tmp_path, monkeypatch, kind):
+    """Frozen features: one encoder (VIP's trained on both tasks' frames, or BC-pretrained on an equal
+    share of them) makes every member's features (the encoder on a fresh frame equals its cached row),
+    the checkpoint keeps it, l_t is K x 64 wide, and the one agent acts in each task; the state variant
+    pads the narrower task's objects."""
     monkeypatch.chdir(tmp_path)
     two_task_images(data, str(tmp_path))
     seen, pretrain = {}, bc_encoder.pretrain
     monkeypatch.setattr(bc_encoder, "pretrain", lambda demos, *a, **k: seen.update(demos) or pretrain(demos, *a, **k))
     monkeypatch.setattr(multi, "BC_FRAMES", 30)
     args = multi.resolve(multi.at_scale("course", tasks="threading,coffee", policy="pds-l1", steps=3, log_every=1,
-                                        data_dir=str(tmp_path), subgoals={"vip_steps": 3}, bc={"updates": 3}, threads=1))
-    assert args.image_encoder == "bc"
+                                        data_dir=str(tmp_path), subgoals={"vip_steps": 3}, bc={"updates": 3}, threads=1,
+                                        image_encoder=kind))
+    assert multi.at_scale("course").image_encoder == "frozen"
     targs = multi.train_args(args)
     ckpt = training.train(targs, multi.mixture(args))
     ck = torch.load(ckpt, weights_only=True)
     assert ck["args"]["planner"]["latent"] == 2 * 64 and ck["dims"]["obs_dim"] == 2 * 32
-    assert sorted(seen) == ["coffee", "threading"]                        # one equal share per task
+    assert sorted(seen) == (["coffee", "threading"] if kind == "bc" else [])   # BC: one equal share per task
     for task, share in seen.items():
         train = data.load_demos(str(tmp_path / f"{task}_image.hdf5"), None, "train")
         assert len(share["actions"]) == min(30, sum(len(d["actions"]) for d in train.values()))
         assert share["obs"]["agentview_image"].shape[1:] == (84, 84, 3)
-    weights = torch.load(bc_encoder.weights_path(targs.dataset), weights_only=True)["encoder"]
+    where = (bc_encoder if kind == "bc" else vip).weights_path
+    weights = torch.load(where(targs.dataset), weights_only=True)["encoder"]
     for k, w in weights.items():                       # the shared encoder, beside the manifest
         torch.testing.assert_close(ck["models"]["frames"][f"frame.{k}"], w)
-    assert not os.path.exists(bc_encoder.weights_path(str(tmp_path / "coffee_image.hdf5")))   # no member's own
+    own = str(tmp_path / "coffee_image.hdf5")          # a member's own encoder is not it (BC: none is made)
+    assert not os.path.exists(bc_encoder.weights_path(own))
+    if kind == "frozen":                               # VIP: the member's own, made by its labelling, differs
+        assert not torch.equal(torch.load(vip.weights_path(own), weights_only=True)["encoder"]["net.0.weight"],
+                               weights["net.0.weight"])
     member = str(tmp_path / "threading_image.hdf5")
-    cache = vip.features(member, weights, path=multi.features_cache(member, targs.dataset, "bc"))
+    cache = vip.features(member, weights, path=multi.features_cache(member, targs.dataset, kind))
     enc = multi.subgoals.FrameEncoder(32)
     enc.load_state_dict(weights)
     demo = data.load_demos(member, data.IMAGE_KEYS, "all")["demo_1"]
