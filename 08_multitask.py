@@ -244,9 +244,11 @@ def balanced_stats(groups, keys, std_floor=data.STD_FLOOR):
     stats = {}
     for k in keys:
         rows = [np.concatenate([d["obs"][k].reshape(len(d["actions"]), -1) for d in g.values()]) for g in groups]
-        means, vars_ = np.stack([r.mean(0) for r in rows]), np.stack([r.var(0) for r in rows])
-        mean = means.mean(0)
+        # BEGIN SOLUTION (assignment 7)
+        means, vars_ = np.stack([r.mean(0) for r in rows]), np.stack([r.var(0) for r in rows])   # (K, D) each
+        mean = means.mean(0)                                                                     # (D,)
         stats[k] = {"mean": mean, "std": np.maximum(np.sqrt((vars_ + (means - mean) ** 2).mean(0)), std_floor)}
+        # END SOLUTION
     return stats
 
 
@@ -284,8 +286,10 @@ def load_mixture(args, targs):
 def balanced_windows(train_set, rng, n):
     """n window starts: a task k ~ U{1..K}, then one of its windows ~ U (each task 1/K of a batch)."""
     first, count = train_set["task_rows"].T                                 # (K,), (K,)
+    # BEGIN SOLUTION (assignment 7)
     k = rng.integers(len(count), size=n)                                    # (n,) tasks
     return first[k] + rng.integers(0, count[k])                             # (n,) window starts
+    # END SOLUTION
 
 
 def mixture(args, made=None):
