@@ -29,7 +29,7 @@ Sections
   3. Training, cached beside the dataset (`<stem>.bc.pt`, keyed by the data and the settings)
   4. The features mode's frozen encoder and features, of either kind (bc, or VIP's: `--image-encoder frozen`)
 
-Imports 01_data.py, vip.py; imported by 05_train.py and 08_multitask.py.
+Imports 01_data.py, 04_policy.py, vip.py; imported by 05_train.py and 08_multitask.py.
 """
 import importlib
 import os
@@ -45,7 +45,7 @@ import artifacts
 import vip
 
 data = importlib.import_module("01_data")
-PROPRIO_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]   # 04's PROPRIO_KEYS
+PROPRIO_KEYS = importlib.import_module("04_policy").PROPRIO_KEYS     # what the policy reads beside the frames
 
 
 # ============================================================================ 1. Configuration
