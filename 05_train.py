@@ -170,10 +170,11 @@ class TrainingError(UserError):
 # ============================================================================ 2. Preparation
 def prepare(args):
     """Collect the dataset if missing, label it if stale (progress bars); returns its env_args."""
-    if not os.path.exists(args.dataset):
-        print(f"{args.dataset} is missing: {'generating' if args.demos_from == 'generated' else 'collecting'} {args.demos} demos")
+    if not os.path.exists(args.dataset):   # an image row's default file: from the state row's, if that exists
+        twin = with_paths(dataclasses.replace(args, obs="state", dataset="")).dataset
+        own = args.obs == "image" and args.dataset == with_paths(dataclasses.replace(args, dataset="")).dataset
         mimicgen.make(args.demos_from, task=args.task, n=args.demos, images=args.obs == "image", workers=args.workers,
-                      seed=args.seed, out=args.dataset)
+                      seed=args.seed, out=args.dataset, frames_from=twin if own and os.path.exists(twin) else None)
     with data.open_dataset(args.dataset) as f:
         env_args = data.env_args(f)
         name = env_args.get("task") or env_args["env_name"]

@@ -438,7 +438,14 @@ def make_sources(task, out, workers=1, n=10):
     return teleop.collect_sources(teleop.Args(task=task, n=n, workers=workers, out=out), exist_ok=True)
 
 
-def make(demos_from, **fields):
-    """A missing dataset, made as --demos-from says: generated here, or by 01's scripted `collect`."""
+def make(demos_from, frames_from=None, **fields):
+    """A missing dataset, made as --demos-from says: generated here, or by 01's scripted `collect`; or, for
+    an image file, its episodes' frames rendered at the stored states of the state file `frames_from`, made
+    the same way (vip.add_frames: the same episodes, at about half the cost)."""
+    out = fields["out"]
+    if frames_from:
+        print(f"{out} is missing: rendering both cameras at the stored states of {frames_from} (its episodes)")
+        return importlib.import_module("vip").add_frames(frames_from, out, workers=fields.get("workers", 2))
+    print(f"{out} is missing: {'generating' if demos_from == 'generated' else 'collecting'} {fields['n']} demos")
     run, Make = (generate, Args) if demos_from == "generated" else (_data().collect, _data().Args)
     return run(Make(**fields), exist_ok=True)

@@ -15,7 +15,8 @@ encoder. This file gives both what they need, for any dataset:
   (`<stem>.features.hdf5`), so that an image training step costs about what a state step does.
 
 Sections
-  1. Frames: stored, or rendered from the stored states (worker processes, cached)
+  1. Frames: stored, or rendered from the stored states (worker processes, cached); an image
+     dataset made from a state one (`add_frames`)
   2. The encoder: four stride-2 convolutions, and the VIP objective
   3. Training and loading (cached), embedding
   4. Frozen per-frame features of both cameras (cached)
@@ -115,6 +116,76 @@ def frames(dataset, names, workers=2):
             os.replace(tmp, path)
             print(f"wrote {path} ({sum(len(x) for x in got.values())} frames rendered from the stored states)")
     return got
+
+
+def _render_cameras(job):
+    """Worker: one demo's frames of both cameras (data.IMAGE_KEYS), rendered at its stored states
+    in an image env, and that env's model XML (the image env's: its fast-frames setting included)."""
+    task, size, states, model_file = job
+    env = _RENDER.get((task, size))
+    if env is None:
+        import tasks
+        env = _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
+        env.reset()
+    data.reset_to(env, states[0], model_file)
+    _RENDER["model"] = model_file
+    out = {k: np.empty((len(states), size, size, 3), np.uint8) for k in data.IMAGE_KEYS}
+    for t, s in enumerate(states):
+        obs = data.reset_to(env, s)
+        for k in data.IMAGE_KEYS:
+            out[k][t] = obs[k]
+    return out, env.sim.model.get_xml()
+
+
+def add_frames(source, out, workers=2, size=84):
+    """An image dataset made from a state-only one: a copy of `source` (every demo, mask and attribute)
+    with both cameras' frames rendered at its stored states, as an image collection or generation of
+    the same episodes stores them (the states are the same, since rendering does not touch the
+    physics; the frames differ in under 0.1% of their pixels, docs/data.md). Rendering only, so about half of what
+    generating with cameras costs. Each finished demo is journaled (`<out>.frames/`): a killed run resumes."""
+    import functools
+    import shutil
+    import trial_goals
+    with data.open_dataset(source) as f:
+        a = data.env_args(f)
+        names = sorted(f["data"], key=data.demo_sort_key)
+        jobs = [((a.get("task") or a["env_name"]), size, f["data"][n]["states"][()], f["data"][n].attrs["model_file"])
+                for n in names]
+    code = trial_goals.code_digest([_render_cameras, data.reset_to], size)
+    journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code})
+    if journal.found:
+        print(f"resuming: {journal.found} demos' frames in {journal.folder}")
+    tmp = out + ".partial"
+    shutil.copyfile(source, tmp)
+    run = functools.partial(journal.run, _render_cameras)
+    pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
+    try:
+        with h5py.File(tmp, "a") as f:
+            results = pool.imap(run, enumerate(jobs)) if pool else map(run, enumerate(jobs))
+            for n, (frames, xml) in tqdm(zip(names, results), total=len(names), desc="render both cameras", unit="demo"):
+                g = f["data"][n]
+                for k, x in frames.items():
+                    g.create_dataset(f"obs/{k}", data=x, compression="lzf", chunks=(1, *x.shape[1:]))
+                g.attrs["model_file"] = xml
+            env_args = json.loads(f["data"].attrs["env_args"])
+            env_args["env_kwargs"] = {**env_args.get("env_kwargs", {}), "use_camera_obs": True,
+                                      "camera_heights": size, "camera_widths": size}
+            f["data"].attrs["env_args"] = json.dumps(env_args)
+            if "mimicgen" in f["data"].attrs:               # a generated file's record says it has images now
+                f["data"].attrs["mimicgen"] = json.dumps({**json.loads(f["data"].attrs["mimicgen"]), "images": True})
+            f["data"].attrs["frames_from"] = json.dumps({"source": os.path.basename(source),
+                                                         "fingerprint": artifacts.fingerprint(source)})
+        os.replace(tmp, out)
+    finally:
+        if pool:
+            pool.close()
+            pool.join()
+        _RENDER.clear()
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    shutil.rmtree(journal.folder, ignore_errors=True)
+    print(f"wrote {out} ({len(names)} demos, both cameras rendered from {source}'s states)")
+    return out
 
 
 # ============================================================================ 2. Encoder and VIP loss
