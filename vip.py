@@ -138,21 +138,23 @@ def _render_cameras(job):
 
 
 def add_frames(source, out, workers=2, size=84):
-    """An image dataset made from a state-only one: a copy of `source` (every demo, mask and attribute)
+    """An image dataset made from a state-only one: a copy of `source` (its demos, masks and attributes)
     with both cameras' frames rendered at its stored states, as an image collection or generation of
     the same episodes stores them (the states are the same, since rendering does not touch the
-    physics; the frames differ in under 0.1% of their pixels, docs/data.md). Rendering only, so about half of what
-    generating with cameras costs. Each finished demo is journaled (`<out>.frames/`): a killed run resumes."""
+    physics; the frames differ in under 0.1% of their pixels, docs/data.md). A generated file's failed
+    attempts, which no policy reads, are left out, and so not rendered. Each finished demo is
+    journaled (`<out>.frames/`): a killed run resumes."""
     import functools
     import shutil
     import trial_goals
     with data.open_dataset(source) as f:
         a = data.env_args(f)
-        names = sorted(f["data"], key=data.demo_sort_key)
+        failed = data.masks(f).get("failed", [])
+        names = [n for n in sorted(f["data"], key=data.demo_sort_key) if n not in failed]
         jobs = [((a.get("task") or a["env_name"]), size, f["data"][n]["states"][()], f["data"][n].attrs["model_file"])
                 for n in names]
     code = trial_goals.code_digest([_render_cameras, data.reset_to], size)
-    journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code})
+    journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code, "demos": names})
     if journal.found:
         print(f"resuming: {journal.found} demos' frames in {journal.folder}")
     tmp = out + ".partial"
@@ -161,6 +163,12 @@ def add_frames(source, out, workers=2, size=84):
     pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
     try:
         with h5py.File(tmp, "a") as f:
+            for n in failed:
+                del f["data"][n]
+            if "failed" in f.get("mask", {}):
+                del f["mask/failed"]
+                f.create_dataset("mask/failed", data=np.array([], dtype="S"))
+            f["data"].attrs["total"] = sum(len(j[2]) for j in jobs)
             results = pool.imap(run, enumerate(jobs)) if pool else map(run, enumerate(jobs))
             for n, (frames, xml) in tqdm(zip(names, results), total=len(names), desc="render both cameras", unit="demo"):
                 g = f["data"][n]
@@ -173,7 +181,7 @@ def add_frames(source, out, workers=2, size=84):
             f["data"].attrs["env_args"] = json.dumps(env_args)
             if "mimicgen" in f["data"].attrs:               # a generated file's record says it has images now
                 f["data"].attrs["mimicgen"] = json.dumps({**json.loads(f["data"].attrs["mimicgen"]), "images": True})
-            f["data"].attrs["frames_from"] = json.dumps({"source": os.path.basename(source),
+            f["data"].attrs["frames_from"] = json.dumps({"source": os.path.basename(source), "failed_left_out": len(failed),
                                                          "fingerprint": artifacts.fingerprint(source)})
         os.replace(tmp, out)
     finally:

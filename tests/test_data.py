@@ -312,15 +312,21 @@ def test_a_journal_of_other_settings_is_discarded(tmp_path):
 
 @pytest.mark.slow
 def test_an_image_file_made_from_a_state_file_is_that_episode_collected_with_cameras(data, coffee_file, tmp_path):
-    """vip.add_frames: the state file's demos, masks and states unchanged, both cameras' frames those of
+    """vip.add_frames: the state file's successful demos and their states unchanged (a failed attempt left
+    out), both cameras' frames those of
     the same episode collected with cameras (seed 0) but for a few pixels, its model XML the image env's,
     the env args saying so; no journal or partial file is left behind."""
+    import tasks
     import vip
-    path, _ = coffee_file
+    _, eps = coffee_file
+    path = str(tmp_path / "coffee.hdf5")                        # demo_1 as a failed attempt, as generation keeps them
+    data.write_dataset(path, [eps[0], {**eps[1], "success": False}], tasks.get("coffee")[0].env_args_static(), 0.0)
     out = vip.add_frames(path, str(tmp_path / "coffee_image.hdf5"), workers=1)
     ep, _ = data.run_episode("coffee", 0, images=True)          # the episode of demo_0, rendered as it ran
     with data.open_dataset(out) as f, data.open_dataset(path) as g:
-        assert {k: list(v) for k, v in data.masks(f).items()} == {k: list(v) for k, v in data.masks(g).items()}
+        assert data.masks(g)["failed"] == ["demo_1"] and "demo_1" not in f["data"]     # left out, not rendered
+        assert data.masks(f) == {"train": ["demo_0"], "valid": [], "failed": []}
+        assert f["data"].attrs["total"] == len(eps[0]["actions"])
         d = data.load_demo(f, "demo_0", data.IMAGE_KEYS)
         np.testing.assert_array_equal(d["states"], ep["states"])
         for k in data.IMAGE_KEYS:   # measured: 7e-4 of the pixels 1 level apart, 7e-6 more (a polygon's edge)
@@ -328,5 +334,5 @@ def test_an_image_file_made_from_a_state_file_is_that_episode_collected_with_cam
             assert d["obs"][k].shape == ep["obs"][k].shape and (diff > 0).mean() < 5e-3 and (diff > 1).mean() < 1e-4, k
         assert d["model_file"] == ep["model_file"]
         assert data.env_args(f)["env_kwargs"]["use_camera_obs"] and json.loads(f["data"].attrs["frames_from"])["source"] == "coffee.hdf5"
-        np.testing.assert_array_equal(f["data/demo_1/actions"][()], g["data/demo_1/actions"][()])
+        np.testing.assert_array_equal(f["data/demo_0/actions"][()], g["data/demo_0/actions"][()])
     assert not os.path.exists(out + ".partial") and not os.path.exists(out + ".frames")
