@@ -142,39 +142,46 @@ def add_frames(source, out, workers=2, size=84):
     with both cameras' frames rendered at its stored states, as an image collection or generation of
     the same episodes stores them (the states are the same, since rendering does not touch the
     physics; the frames differ in under 0.1% of their pixels, docs/data.md). A generated file's failed
-    attempts, which no policy reads, are left out, and so not rendered. Each finished demo is
-    journaled (`<out>.frames/`): a killed run resumes."""
-    import functools
-    import shutil
-    import trial_goals
+    attempts, which no policy reads, are left out, and so not rendered. Made under the output's lock
+    (a second maker waits, then finds it made); each finished demo is journaled (`<out>.frames/`), so
+    a killed run resumes."""
     with data.open_dataset(source) as f:
         a = data.env_args(f)
         failed = data.masks(f).get("failed", [])
         names = [n for n in sorted(f["data"], key=data.demo_sort_key) if n not in failed]
         jobs = [((a.get("task") or a["env_name"]), size, f["data"][n]["states"][()], f["data"][n].attrs["model_file"])
                 for n in names]
+    artifacts.write_once(out, lambda: _write_with_frames(source, out, failed, dict(zip(names, jobs)), workers, size),
+                         exist_ok=True)
+    return out
+
+
+def _write_with_frames(source, out, failed, jobs, workers, size):
+    """add_frames' file: the source copied to `<out>.partial`, its failed demos dropped, each kept demo's
+    frames rendered (in `workers` processes, journaled) and written, the attributes updated, renamed."""
+    import functools
+    import shutil
+    import trial_goals
     code = trial_goals.code_digest([_render_cameras, data.reset_to], size)
-    journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code, "demos": names})
+    journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code, "demos": list(jobs)})
     if journal.found:
         print(f"resuming: {journal.found} demos' frames in {journal.folder}")
-    tmp = out + ".partial"
+    tmp, pool, done = out + ".partial", mp.get_context("spawn").Pool(workers) if workers > 1 else None, False
     shutil.copyfile(source, tmp)
-    run = functools.partial(journal.run, _render_cameras)
-    pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
     try:
         with h5py.File(tmp, "a") as f:
             for n in failed:
                 del f["data"][n]
-            if "failed" in f.get("mask", {}):
+            if "mask" in f and "failed" in f["mask"]:
                 del f["mask/failed"]
                 f.create_dataset("mask/failed", data=np.array([], dtype="S"))
-            f["data"].attrs["total"] = sum(len(j[2]) for j in jobs)
-            results = pool.imap(run, enumerate(jobs)) if pool else map(run, enumerate(jobs))
-            for n, (frames, xml) in tqdm(zip(names, results), total=len(names), desc="render both cameras", unit="demo"):
-                g = f["data"][n]
-                for k, x in frames.items():
-                    g.create_dataset(f"obs/{k}", data=x, compression="lzf", chunks=(1, *x.shape[1:]))
-                g.attrs["model_file"] = xml
+            f["data"].attrs["total"] = sum(len(j[2]) for j in jobs.values())
+            run = functools.partial(journal.run, _render_cameras)
+            results = (pool.imap if pool else map)(run, enumerate(jobs.values()))
+            for n, (frames, xml) in tqdm(zip(jobs, results), total=len(jobs), desc="render both cameras", unit="demo"):
+                for k, x in frames.items():                                  # (T, 84, 84, 3) uint8, as collect writes
+                    f["data"][n].create_dataset(f"obs/{k}", data=x, compression="lzf", chunks=(1, *x.shape[1:]))
+                f["data"][n].attrs["model_file"] = xml
             env_args = json.loads(f["data"].attrs["env_args"])
             env_args["env_kwargs"] = {**env_args.get("env_kwargs", {}), "use_camera_obs": True,
                                       "camera_heights": size, "camera_widths": size}
@@ -184,16 +191,15 @@ def add_frames(source, out, workers=2, size=84):
             f["data"].attrs["frames_from"] = json.dumps({"source": os.path.basename(source), "failed_left_out": len(failed),
                                                          "fingerprint": artifacts.fingerprint(source)})
         os.replace(tmp, out)
+        done = True
     finally:
         if pool:
-            pool.close()
-            pool.join()
+            (pool.close if done else pool.terminate)(), pool.join()
         _RENDER.clear()
         if os.path.exists(tmp):
             os.remove(tmp)
     shutil.rmtree(journal.folder, ignore_errors=True)
-    print(f"wrote {out} ({len(names)} demos, both cameras rendered from {source}'s states)")
-    return out
+    print(f"wrote {out} ({len(jobs)} demos, both cameras rendered from {source}'s states)")
 
 
 # ============================================================================ 2. Encoder and VIP loss
