@@ -5,8 +5,8 @@ The paper trains each image policy's frame encoder jointly with its planner and 
 encoder per dataset and trains every policy on its cached per-frame features (05's features
 mode). The course default freezes the dataset's VIP embedder (vip.py), trained on the
 agentview frames with VIP's temporal-distance objective: the hand camera's frames go through
-an encoder that never saw one, and nothing in its objective is about control. Its image
-policies on Coffee grasp the pod and never insert it.
+an encoder that never saw one, and nothing in its objective is about control. On its features
+the goal-conditioned Coffee image policy grasps the pod and never inserts it (time-I does).
 
 This file is the alternative, `--image-encoder bc`: a frozen encoder whose training signal is
 about control. It did not do better where it was measured (docs/models.md, "Which frozen
