@@ -24,10 +24,9 @@ every task with 06's seeded rollouts. What the paper leaves open, and our choice
 - **One encoder, one normalisation.** The frames go through one frozen VIP encoder trained on
   the mixture's agentview frames (`--image-encoder bc`: one pretrained by behaviour cloning on
   an equal share of every task's training frames, bc_encoder.py). The tasks' own encoders would
-  tell the policy the task. The
-  statistics are the mixture's, each task weighted equally, as it is sampled. Per-task
-  statistics would need the task at test time, and the policy knows the task only through its
-  observation and goal, as in the paper.
+  tell the policy the task. The statistics are the mixture's, each task weighted equally, as it
+  is sampled. Per-task statistics would need the task at test time, and the policy knows the
+  task only through its observation and goal, as in the paper.
 - DEVIATION (both scales): the frozen-features mode of 05 (docs/models.md). Seven tasks'
   frames, with the encoders trained jointly, do not fit in this machine's memory.
 - **Beyond the paper:** `--obs state` trains the same mixture on state vectors. Each task's
@@ -218,7 +217,7 @@ def shared_weights(path, manifest, args):
     return vip.encoder(path, frames, args.subgoals, args.device).state_dict()
 
 
-def features_cache(member, manifest, kind="bc"):
+def features_cache(member, manifest, kind):
     """Where a member's features through the shared encoder (of `kind`, 05's --image-encoder) are kept."""
     return (f"{os.path.splitext(member)[0]}.{os.path.splitext(os.path.basename(manifest))[0]}"
             f"{'.bc' if kind == 'bc' else ''}.features.hdf5")
