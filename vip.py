@@ -21,13 +21,16 @@ Sections
   3. Training and loading (cached), embedding
   4. Frozen per-frame features of both cameras (cached)
 
-Imports 01_data.py; imported by 02_subgoals.py (and through it by 03_cvae.py and 05_train.py).
+Imports 01_data.py, trial_goals.py (a code digest); imported by 02_subgoals.py (and through it by 03_cvae.py
+and 05_train.py).
 """
+import functools
 import hashlib
 import importlib
 import json
 import multiprocessing as mp
 import os
+import shutil
 
 import h5py
 import numpy as np
@@ -36,6 +39,7 @@ import torch.nn as nn
 from tqdm import tqdm
 
 import artifacts
+import trial_goals
 
 data = importlib.import_module("01_data")
 CAMERA = "agentview_image"        # the camera UVD and VIP see (Sec. IV-A: visual subgoals)
@@ -159,9 +163,6 @@ def add_frames(source, out, workers=2, size=84):
 def _write_with_frames(source, out, failed, jobs, workers, size):
     """add_frames' file: the source copied to `<out>.partial`, its failed demos dropped, each kept demo's
     frames rendered (in `workers` processes, journaled) and written, the attributes updated, renamed."""
-    import functools
-    import shutil
-    import trial_goals
     code = trial_goals.code_digest([_render_cameras, data.reset_to], size)
     journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code, "demos": list(jobs)})
     if journal.found:
