@@ -55,16 +55,21 @@ def has_frames(dataset):
         return CAMERA in f["data"][data.check_layout(f)[0]]["obs"]
 
 
+def _render_env(task, size):
+    """This worker's image env of `task` (made once, then reused by every demo it renders)."""
+    if (task, size) not in _RENDER:
+        import tasks
+        _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
+        _RENDER[(task, size)].reset()
+    return _RENDER[(task, size)]
+
+
 def _render_demo(job):
     """Worker: one demo's agentview frames, rendered from its stored states. The task's
     step() makes an observation a pure function of the state (tasks/base.py), so these
     equal the frames an image collection stores for the same states."""
     task, size, states, model_file = job
-    env = _RENDER.get((task, size))
-    if env is None:
-        import tasks
-        env = _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
-        env.reset()
+    env = _render_env(task, size)
     if model_file and model_file != _RENDER.get("model"):
         env.reset_from_xml_string(model_file)
         _RENDER["model"] = model_file
@@ -126,11 +131,7 @@ def _render_cameras(job):
     """Worker: one demo's frames of both cameras (data.IMAGE_KEYS), rendered at its stored states
     in an image env, and that env's model XML (the image env's: its fast-frames setting included)."""
     task, size, states, model_file = job
-    env = _RENDER.get((task, size))
-    if env is None:
-        import tasks
-        env = _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
-        env.reset()
+    env = _render_env(task, size)
     data.reset_to(env, states[0], model_file)
     _RENDER["model"] = model_file
     out = {k: np.empty((len(states), size, size, 3), np.uint8) for k in data.IMAGE_KEYS}
