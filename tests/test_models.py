@@ -340,7 +340,7 @@ def test_lstm_step_equals_nn_lstm_and_act_follows_the_training_distribution():
 def test_planner_and_policy_chapters_run_standalone(coffee_file):
     subgoals = importlib.import_module("02_subgoals")
     path, _ = coffee_file
-    subgoals.label(path, subgoals.Args())
+    subgoals.label(path, subgoals.Args(vip_steps=20))     # the chapters read whatever labels the sidecar holds
     r = subprocess.run([sys.executable, "03_cvae.py", path, "--steps", "5", "--batch", "32"], cwd=ROOT,
                        capture_output=True, text=True)
     assert r.returncode == 0 and "subgoal MSE" in r.stdout, r.stderr[-1500:]
