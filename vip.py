@@ -164,7 +164,7 @@ def add_frames(source, out, workers=2, size=84):
 def _write_with_frames(source, out, failed, jobs, workers, size):
     """add_frames' file: the source copied to `<out>.partial`, its failed demos dropped, each kept demo's
     frames rendered (in `workers` processes, journaled) and written, the attributes updated, renamed."""
-    code = trial_goals.code_digest([_render_cameras, data.reset_to], size)
+    code = trial_goals.code_digest([_render_cameras, _render_env, data.reset_to], size)   # all the render path
     journal = artifacts.Journal(out + ".frames", {"source": artifacts.fingerprint(source), "code": code, "demos": list(jobs)})
     if journal.found:
         print(f"resuming: {journal.found} demos' frames in {journal.folder}")
