@@ -310,7 +310,7 @@ def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_e
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
     agent.reset(goal_obs)
-    success, progress, steps = False, [], 0
+    success, progress, steps, reached, plan = False, [], 0, 0, list(env.plan_signals())
     for steps in range(1, env.horizon + 1):
         a = agent.act(obs)
         if progress_map is not None and agent.subgoal is not None:
@@ -319,16 +319,25 @@ def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_e
             on_step(env, obs, agent, steps)
         obs, _, done, info = env.step(a)
         success = bool(info["success"])
+        reached = max(reached, furthest_step(env.plan_signals()))
         if done:
             break
-    # draw: how many failed expert draws this trial replaced (expert success = trials / (trials + draws))
-    return {"i": i, "success": int(success), "steps": steps, "draw": draw,
-            "fluctuations": fluctuations(progress) if progress else 0, "progress": progress}
+    # draw: how many failed expert draws this trial replaced (expert success = trials / (trials + draws));
+    # reached: how far along the language plan the rollout got (a diagnostic only; it changes nothing)
+    return {"i": i, "success": int(success), "steps": steps, "draw": draw, "reached": reached,
+            "fluctuations": fluctuations(progress) if progress else 0, "progress": progress, "plan": plan}
+
+
+def furthest_step(signals):
+    """1 + the index of the last plan step whose signal is on now (0: none). signals: {name: 0/1} in plan order."""
+    on = [k + 1 for k, v in enumerate(signals.values()) if v]
+    return on[-1] if on else 0
 
 
 def compact(rollouts):
-    """What a record keeps of each rollout: all but its per-step subgoal progress (the count stays)."""
-    return [{k: v for k, v in r.items() if k != "progress"} for r in rollouts]
+    """What a record keeps of each rollout: all but its per-step subgoal progress (the count stays) and
+    the plan's step names (the record keeps them once)."""
+    return [{k: v for k, v in r.items() if k not in ("progress", "plan")} for r in rollouts]
 
 
 def expert_success(rollouts):
@@ -438,7 +447,7 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None):
                         "commit": artifacts.commit(), "args": dataclasses.asdict(args),
                         "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
                         "expert_success": expert_success(mine), "eta": args.eta,
-                        "wall_s": round(time.time() - t0, 1), "rollouts": compact(mine)})
+                        "wall_s": round(time.time() - t0, 1), "plan": mine[0]["plan"], "rollouts": compact(mine)})
                     t0 = time.time()
     return records
 

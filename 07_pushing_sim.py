@@ -187,7 +187,7 @@ def trials(args, task, obs, policy):
                "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": artifacts.commit(),
                "args": dataclasses.asdict(args), "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
                "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
-               "rollouts": evaluation.compact(outs)}
+               "plan": outs[0]["plan"], "rollouts": evaluation.compact(outs)}
         rec = artifacts.write_json(path, rec)
         print(f"{policy:>10}  {task}  {obs}  {rec['successes']}/{args.trials}")
         return rec

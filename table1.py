@@ -4,7 +4,8 @@ A row per task, observation, scale and settings, as "success mean ± std over se
 paper's marks (bold best, "(worst)"), and the expert's success per row; under each task's rows the
 paper's own (PAPER_TABLE1, MimicGen data, its marks over the same columns). An average row per
 modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
-column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py). Written to
+column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py), and how far
+along the language plan the rollouts got (`reach_table`, for the records that count it). Written to
 results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
 meaning, their summaries) is 06_eval.py's; `ev` below is that module.
 
@@ -110,7 +111,7 @@ def table(args, ev):
         said.append(f"- C4 ({obs}, {scale}{tag}, all {len(members)} tasks): " + claims.fluctuation_summary(
             [rec for r in members for recs in groups[rows[r]].values() for rec in recs]))
     lines += [x for x in (paper_row("average", o, cols, ev.subgoals.POLICIES) for o in sorted({r[1] for r in rows})) if x]
-    text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n"
+    text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n" + reach_table(groups, rows, cols, name)
     os.makedirs(args.results, exist_ok=True)
     stem = os.path.join(args.results, "table" + (f"_{cli.digest(wanted, 6)}" if wanted else ""))
     with open(stem + ".md", "w") as f:
@@ -121,6 +122,31 @@ def table(args, ev):
         into_markdown(args.readme, f"<!-- table1 where={args.where} -->", text)
     print(text)
     return text
+
+
+def reach_table(groups, rows, cols, name):
+    """How far along the language plan the rollouts got: per cell, the share of its rollouts whose
+    furthest plan step (06_eval.furthest_step) was at least k, for k = 1..K, as "a/b/.../K" in percent.
+    Only the cells whose every record holds it (records since it was added); "" when none do."""
+    out = []
+    for row in rows:
+        per = groups[row]
+        have = {p: v for p, v in per.items() if all("plan" in rec for rec in v)}
+        if not have:
+            continue
+        plan = next(iter(have.values()))[0]["plan"]
+        cells = []
+        for p in cols:
+            reached = [o["reached"] for rec in have.get(p, []) for o in rec["rollouts"]]
+            cells.append("/".join(f"{100 * np.mean(np.array(reached) >= k):.0f}" for k in range(1, len(plan) + 1))
+                         if reached else "")
+        out.append(f"| {name(*row)} ({len(plan)} steps) | {row[1]} | " + " | ".join(cells) + " |")
+    if not out:
+        return ""
+    head = ["", "How far the rollouts got: % of a cell's rollouts that reached plan step 1, 2, ..., K "
+            "(its signal on at some step; cells recorded since this count was kept)", "",
+            "| task | obs | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+    return "\n".join(head + out) + "\n"
 
 
 def into_markdown(path, start, text, end="<!-- /table1 -->"):

@@ -102,6 +102,27 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
         evaluation.table(evaluation.Table(results=results, where="obs=image", readme=str(readme)))
 
 
+def test_reach_table_counts_rollouts_by_their_furthest_plan_step(tmp_path):
+    """The plan-reach table: per cell, the % of rollouts whose furthest plan step is >= k, k = 1..K,
+    counted here by hand; records without the count (older ones) leave their cell out."""
+    results = str(tmp_path)
+    reached = {"goal": [0, 1, 1, 3, 4], "pds-l1": [4, 4, 2, 0, 1]}
+    for policy, r in reached.items():
+        rolls = [{"i": i, "success": int(k == 4), "steps": 5, "draw": 0, "fluctuations": 0, "reached": k}
+                 for i, k in enumerate(r)]
+        artifacts.write_json(evaluation.cell_path(results, "coffee", "state", policy, "course", "k", 0),
+                             {"task": "coffee", "obs": "state", "policy": policy, "scale": "course", "seed": 0,
+                              "outcome": {"task": "coffee"}, "plan": ["a", "b", "c", "d"], "rollouts": rolls})
+    old = [{"i": 0, "success": 1, "steps": 5, "draw": 0, "fluctuations": 0}]          # no "reached"
+    artifacts.write_json(evaluation.cell_path(results, "coffee", "state", "time-1", "course", "k", 0),
+                         {"task": "coffee", "obs": "state", "policy": "time-1", "scale": "course", "seed": 0,
+                          "outcome": {"task": "coffee"}, "rollouts": old})
+    lines = evaluation.table(evaluation.Table(results=results)).splitlines()
+    # goal: >=1: 4 of 5, >=2: 2, >=3: 2, >=4: 1; pds-l1: 4, 3, 2, 2 (of 5)
+    assert "| coffee (4 steps) | state | 80/40/40/20 |  | 80/60/40/40 |" in lines
+    assert evaluation.furthest_step({"a": 1, "b": 0, "c": 1, "d": 0}) == 3 and evaluation.furthest_step({"a": 0}) == 0
+
+
 def test_a_cell_with_fewer_seeds_than_its_row_says_so(tmp_path):
     results = str(tmp_path)
     for policy, rates in (("goal", [0.5, 0.7]), ("pds-l1", [0.9])):
@@ -185,7 +206,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     assert evaluation.evaluate(args) == recs and len(calls) == 2
     text = evaluation.table(evaluation.Table(results=args.results))
     assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
-    rows = [line for line in text.splitlines() if line.startswith("| coffee")]
+    rows = [line for line in text.split("\nHow far")[0].splitlines() if line.startswith("| coffee")]  # Table I's own
     assert len(rows) == 2 and all("[" in r for r in rows)               # one row per setting, never mixed
 
 
@@ -207,6 +228,45 @@ def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
     frames = [f for f in imageio.get_reader(path)]   # (list() trips on the reader's length hint)
     assert path.endswith(".mp4") and len(frames) == 6
     assert frames[0].shape[1] == 3 * 168                                 # observation | time-I | language-I
+
+
+@pytest.mark.slow
+def test_a_rollout_counts_the_plan_steps_its_episode_records(data):
+    """rollout's `reached` against the signals that 01's Recorder stores (signals[t] is about s_t):
+    an agent that is the scripted expert of the trial's own draw for its first `stop` actions, then
+    holds still, reaches the furthest step those signals show over s_1..s_stop; the whole expert
+    reaches the plan's last step (success: the state after the last action, which no demo stores)."""
+    import tasks
+    Env, Expert = tasks.get("push1")
+    env = Env()
+    _, draw = evaluation.trial_goal(env, "push1", 0, 2)
+    ep, _ = data.run_episode("push1", evaluation.trial_seed(0, 2, draw))
+    T = len(ep["actions"])
+
+    class ExpertAgent:                  # the trial's expert, seeded as run_episode seeds it
+        subgoal = None
+
+        def __init__(self, stop):
+            self.stop = stop
+
+        def reset(self, goal):
+            self.expert, self.t = None, 0
+
+        def act(self, obs):
+            self.expert = self.expert or Expert(env, np.random.default_rng([*evaluation.trial_seed(0, 2, draw), 1]))
+            self.t += 1
+            a = self.expert.act() if self.t <= self.stop else None
+            return np.zeros(env.action_dim) if a is None else np.float32(a)   # as the Recorder stores it
+
+    by_hand = lambda stop: max([0] + [k + 1 for k, name in enumerate(ep["signals"]) if ep["signals"][name][1:stop + 1].any()])
+    for stop in (T // 3, 2 * T // 3):
+        env.horizon = stop + 5
+        r = evaluation.rollout(env, "push1", ExpertAgent(stop), 0, 2)
+        assert r["plan"] == list(ep["signals"]) and r["reached"] == by_hand(stop) and r["success"] == 0
+    env.horizon = Env().horizon
+    whole = evaluation.rollout(env, "push1", ExpertAgent(T), 0, 2)
+    assert whole["success"] == 1 and whole["reached"] == len(whole["plan"]) and whole["steps"] == T
+    assert {by_hand(T // 3), by_hand(2 * T // 3)} != {0}           # the partial runs got somewhere
 
 
 @pytest.mark.slow

@@ -64,7 +64,8 @@ def test_trials_rerun_when_the_training_budget_changes(tiny, monkeypatch):
     monkeypatch.setattr(training, "train", lambda targs: calls.append(targs.steps) or "ckpt")
     monkeypatch.setattr(training, "load_checkpoint", lambda path: {"step": 7})
     monkeypatch.setattr(evaluation, "run_rollouts", lambda ckpt, task, jobs, *a, **k: [
-        {"i": i, "success": 1, "steps": 3, "draw": 0, "fluctuations": 0, "progress": []} for _, i in jobs])
+        {"i": i, "success": 1, "steps": 3, "draw": 0, "reached": 3, "fluctuations": 0, "progress": [], "plan": ["a", "b", "c"]}
+        for _, i in jobs])
     other = dataclasses.replace(pushing.resolve(args), steps=7, results=args.results + "_other", policies="goal")
     rec = pushing.trials(other, "push1", "state", "goal")
     assert calls == [7] and rec["successes"] == 2 and rec["train_steps"] == 7
