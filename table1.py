@@ -139,7 +139,7 @@ def reach_table(groups, rows, cols, name):
         for p in cols:
             reached = [o["reached"] for rec in have.get(p, []) for o in rec["rollouts"]]
             cells.append("/".join(f"{100 * np.mean(np.array(reached) >= k):.0f}" for k in range(1, len(plan) + 1))
-                         if reached else "")
+                         if reached else "-")
         out.append(f"| {name(*row)} ({len(plan)} steps) | {row[1]} | " + " | ".join(cells) + " |")
     if not out:
         return ""

@@ -119,7 +119,7 @@ def test_reach_table_counts_rollouts_by_their_furthest_plan_step(tmp_path):
                           "outcome": {"task": "coffee"}, "rollouts": old})
     lines = evaluation.table(evaluation.Table(results=results)).splitlines()
     # goal: >=1: 4 of 5, >=2: 2, >=3: 2, >=4: 1; pds-l1: 4, 3, 2, 2 (of 5)
-    assert "| coffee (4 steps) | state | 80/40/40/20 |  | 80/60/40/40 |" in lines
+    assert "| coffee (4 steps) | state | 80/40/40/20 | - | 80/60/40/40 |" in lines
     assert evaluation.furthest_step({"a": 1, "b": 0, "c": 1, "d": 0}) == 3 and evaluation.furthest_step({"a": 0}) == 0
 
 
