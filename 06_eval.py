@@ -310,7 +310,7 @@ def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_e
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
     agent.reset(goal_obs)
-    success, progress, steps, reached, plan = False, [], 0, 0, list(env.plan_signals())
+    success, progress, steps, reached, plan = False, [], 0, 0, [s.name for s in env.plan()]
     for steps in range(1, env.horizon + 1):
         a = agent.act(obs)
         if progress_map is not None and agent.subgoal is not None:
