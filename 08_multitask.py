@@ -94,6 +94,8 @@ class Table:
     """`table`: the multi-task table from the records in <results>/multitask/cells."""
     results: str = "results"
     """results folder"""
+    readme: str = ""
+    """also put the table into this Markdown file, between `<!-- multitask -->` and `<!-- /multitask -->`"""
 
 
 MIMICGEN_TASKS = tuple(sorted(("coffee", "coffee_preparation", "hammer_cleanup", "kitchen", "mug_cleanup",
@@ -347,9 +349,10 @@ def evaluate(args):
     return records
 
 
-def rows(by_policy, task_names):
+def rows(by_policy, task_names, seeds=None):
     """Markdown: one row per policy, mean +- std over seeds per task, the average over tasks (per seed,
-    then mean +- std over seeds), the paper's average beside; and {policy: average mean}."""
+    then mean +- std over seeds), the paper's average beside; and {policy: average mean}. With `seeds`
+    (the scale's count) a policy that lacks records says how many of tasks x seeds it has."""
     short = {t: t.replace("_", " ") for t in task_names}
     lines = ["| policy | " + " | ".join(short[t] for t in task_names) + " | average | paper (average) |",
              "|---|" + "---|" * (len(task_names) + 2)]
@@ -360,12 +363,15 @@ def rows(by_policy, task_names):
         for t in task_names:
             rates = [r["success_rate"] for r in sorted(recs.get(t, []), key=lambda r: r["seed"])]
             cells.append(f"{np.mean(rates):.2f} ± {np.std(rates):.2f}" if rates else "-")
-        seeds = sorted(set.intersection(*[{r["seed"] for r in recs.get(t, [])} for t in task_names]))
+        seeds_all = sorted(set.intersection(*[{r["seed"] for r in recs.get(t, [])} for t in task_names]))
         per_seed = [np.mean([next(r["success_rate"] for r in recs[t] if r["seed"] == s) for t in task_names])
-                    for s in seeds]
+                    for s in seeds_all]     # the average over tasks, only on seeds every task has
         avg = f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f}" if per_seed else "-"
         averages[policy] = float(np.mean(per_seed)) if per_seed else float("nan")
-        lines.append(f"| {policy} | " + " | ".join(cells) + f" | {avg} | {PAPER.get(policy, '-')} |")
+        have = sum(len(recs.get(t, [])) for t in task_names)
+        name = policy if seeds is None or have >= seeds * len(task_names) else \
+            f"{policy} ({have} of {seeds * len(task_names)} records)"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {avg} | {PAPER.get(policy, '-')} |")
     return "\n".join(lines) + "\n", averages
 
 
@@ -383,14 +389,17 @@ def table(args):
             by_policy.setdefault(r["policy"], {}).setdefault(r["task"], []).append(r)
         wall = {p: max(r["train_wall_s"] for rs in v.values() for r in rs) + sum(r["wall_s"] for rs in v.values()
                                                                                 for r in rs) for p, v in by_policy.items()}
-        text, _ = rows(by_policy, tasks_.split(","))
+        seeds = max(r["args"]["seeds"] for r in mine)    # the count asked for, as the records say
+        text, _ = rows(by_policy, tasks_.split(","), seeds)
         out.append(f"Multi-task ({obs}, {scale}; {mine[0]['multitask']['per_task']} demos per task, "
-                   f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + rollouts: "
+                   f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded seeds' "
+                   f"rollouts: "
                    + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall)) + ")\n\n" + text)
     text = "\n".join(out)
-    os.makedirs(os.path.join(args.results, "multitask"), exist_ok=True)
-    with open(os.path.join(args.results, "multitask", "table.md"), "w") as f:
-        f.write(text)
+    artifacts.write_text(os.path.join(args.results, "multitask", "table.md"), text)
+    if args.readme:
+        importlib.import_module("table1").into_markdown(args.readme, "<!-- multitask -->", text,
+                                                        end="<!-- /multitask -->")
     print(text)
     return text
 

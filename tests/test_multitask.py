@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+import artifacts
 import bc_encoder
 
 multi = importlib.import_module("08_multitask")
@@ -71,6 +72,34 @@ def two_task_images(data, folder, L=20):
                         "rewards": np.zeros(L), "dones": np.eye(1, L, L - 1)[0], "model_file": "",
                         "signals": {"a": (np.arange(L) >= 8).astype(int)}, "plan": [["a", "do a"]], "success": True})
         data.write_dataset(os.path.join(folder, f"{task}_image.hdf5"), eps, {"env_name": env}, valid_frac=0.5)
+
+
+def test_the_table_averages_per_seed_marks_missing_records_and_fills_the_readme(tmp_path):
+    """Synthetic records, two tasks x two seeds: each task's mean +- population std over seeds, the
+    average over tasks taken per seed first, a policy short of records says so and gets no average
+    where a task lacks its seed; the README's block between the markers is replaced by the table."""
+    rates = {("goal", "coffee"): [0.2, 0.4], ("goal", "threading"): [0.6, 0.0],
+             ("time-1", "coffee"): [0.5, 0.7], ("time-1", "threading"): [0.1]}
+    for (policy, task), rs in rates.items():
+        for seed, rate in enumerate(rs):
+            artifacts.write_json(str(tmp_path / "multitask" / "cells" / f"{task}_{policy}_{seed}.json"), {
+                "task": task, "obs": "image", "scale": "course", "policy": policy, "seed": seed,
+                "success_rate": rate, "wall_s": 60.0 * (seed + 1), "train_wall_s": 600.0, "args": {"seeds": 2},
+                "multitask": {"tasks": ["coffee", "threading"], "per_task": 100, "factor": 2}})
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- multitask -->\nold table\n<!-- /multitask -->\nrest\n")
+    text = multi.table(multi.Table(results=str(tmp_path), readme=str(readme)))
+    goal = next(line for line in text.splitlines() if line.startswith("| goal |"))
+    per_seed = [np.mean([0.2, 0.6]), np.mean([0.4, 0.0])]          # seed 0, seed 1: the tasks' mean
+    assert goal == (f"| goal | {np.mean([0.2, 0.4]):.2f} ± {np.std([0.2, 0.4]):.2f} | 0.30 ± 0.30 | "
+                    f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f} | {multi.PAPER['goal']} |")
+    short = next(line for line in text.splitlines() if line.startswith("| time-1 "))
+    assert short.startswith("| time-1 (3 of 4 records) | 0.60 ± 0.10 | 0.10 ± 0.00 | 0.30 ± 0.00 |")   # seed 0 only: (0.5 + 0.1) / 2
+    assert "goal 16 min" in text and "time-1 14 min" in text     # 600 s + each record's 60 s (seed 0), 120 s (seed 1)
+    body = readme.read_text()
+    assert body.startswith("intro\n<!-- multitask -->\n") and body.endswith("<!-- /multitask -->\nrest\n")
+    assert "old table" not in body and goal in body
+    assert (tmp_path / "multitask" / "table.md").read_text() == text
 
 
 @pytest.mark.slow
