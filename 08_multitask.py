@@ -44,6 +44,7 @@ Run
      About 70 min per policy on 2 cores (projected by bench/image_cell.py: a multi-task step is
      2.4x a single-task features step), after the seven image datasets (~40 min each on one core)
   python 08_multitask.py --obs state --tasks coffee,threading --policy time-1
+  python 08_multitask.py sweep --policies all   # the ten cells, the paper's four first; resumes
   python 08_multitask.py table                # results/multitask/table.md from the records
 
 Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, 06_eval.py, vip.py, bc_encoder.py.
@@ -90,6 +91,14 @@ class Args(evaluation.Args):
 
 
 @dataclass
+class Sweep(Args):
+    """`sweep`: one multi-task cell per policy, one after another; a cell with all its records is
+    skipped, so a rerun resumes the queue (run a second sweep on other policies to use a second core)."""
+    policies: str = "all"
+    """comma-separated policies, or all: the paper's four first (goal, time-I, PDS-v1, PDS-l1), then the rest"""
+
+
+@dataclass
 class Table:
     """`table`: the multi-task table from the records in <results>/multitask/cells."""
     results: str = "results"
@@ -107,6 +116,7 @@ MULTI_SCALES = {"course": {"rollouts": 10, "image_encoder": "frozen"},
                 "paper": {"seeds": 3, "rollouts": 100, "image_encoder": "frozen"}}
 BC_FRAMES = 8000    # each task's share of the shared BC encoder's training frames (equal, and bounded in memory)
 PAPER_FACTOR = 10
+PAPER_FIRST = ("goal", "time-1", "pds-v1", "pds-l1")   # the four Sec. V-E gives numbers for, run first
 PAPER = {"goal": "0.23 ± 0.03", "time-1": "0.29 ± 0.03", "pds-v1": "0.38 ± 0.03", "pds-l1": "0.30 ± 0.02",
          "pds-t2": "0.28", "pds-v2": "0.28"}   # Sec. V-E's averages; the other single ones: "similar to the baseline"
 
@@ -352,13 +362,14 @@ def evaluate(args):
 def rows(by_policy, task_names, seeds=None):
     """Markdown: one row per policy, mean +- std over seeds per task, the average over tasks (per seed,
     then mean +- std over seeds), the paper's average beside; and {policy: average mean}. With `seeds`
-    (the scale's count) a policy that lacks records says how many of tasks x seeds it has."""
+    (the count asked for) every policy gets a row, and one that lacks records says how many of
+    tasks x seeds it has (0: queued)."""
     short = {t: t.replace("_", " ") for t in task_names}
     lines = ["| policy | " + " | ".join(short[t] for t in task_names) + " | average | paper (average) |",
              "|---|" + "---|" * (len(task_names) + 2)]
     averages = {}
-    for policy in [p for p in subgoals.POLICIES if p in by_policy]:
-        recs = by_policy[policy]
+    for policy in [p for p in subgoals.POLICIES if p in by_policy or seeds is not None]:
+        recs = by_policy.get(policy, {})
         cells = []
         for t in task_names:
             rates = [r["success_rate"] for r in sorted(recs.get(t, []), key=lambda r: r["seed"])]
@@ -394,7 +405,7 @@ def table(args):
         out.append(f"Multi-task ({obs}, {scale}; {mine[0]['multitask']['per_task']} demos per task, "
                    f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded seeds' "
                    f"rollouts: "
-                   + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall)) + ")\n\n" + text)
+                   + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall, key=subgoals.POLICIES.index)) + ")\n\n" + text)
     text = "\n".join(out)
     artifacts.write_text(os.path.join(args.results, "multitask", "table.md"), text)
     if args.readme:
@@ -404,12 +415,26 @@ def table(args):
     return text
 
 
+def sweep_order(policies):
+    """--policies of `sweep` -> canonical names; all: the four the paper reports first, then Table I's order."""
+    if policies == "all":
+        return [p for p in PAPER_FIRST] + [p for p in subgoals.POLICIES if p not in PAPER_FIRST]
+    return list(dict.fromkeys(subgoals.canonical(p) for p in policies.split(",")))
+
+
+def sweep(args):
+    """Every policy's cell in turn (each trains if needed, evaluates its missing seeds); {policy: records}."""
+    return {p: evaluate(cli.narrow(Args, args, policy=p)) for p in sweep_order(args.policies)}   # eval's own keys
+
+
 def scaled(cls, argv):
-    return at_scale(cli.flag(argv, "--scale", "course")) if cls is Args else None
+    return at_scale(cli.flag(argv, "--scale", "course"), cls) if cls in (Args, Sweep) else None
 
 
 def main(args):
-    return table(args) if isinstance(args, Table) else evaluate(args)
+    if isinstance(args, Table):
+        return table(args)
+    return sweep(args) if isinstance(args, Sweep) else evaluate(args)
 
 
 def cli_main(argv=None):
@@ -420,7 +445,7 @@ def cli_main(argv=None):
         if a == "--task=multi" or (a == "--task" and argv[i + 1: i + 2] == ["multi"]):
             del argv[i: i + (1 if "=" in a else 2)]
             break
-    return cli.run(main, {"eval": Args, "table": Table}, default="eval", defaults=scaled, argv=argv)
+    return cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled, argv=argv)
 
 
 if __name__ == "__main__":

@@ -95,11 +95,27 @@ def test_the_table_averages_per_seed_marks_missing_records_and_fills_the_readme(
                     f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f} | {multi.PAPER['goal']} |")
     short = next(line for line in text.splitlines() if line.startswith("| time-1 "))
     assert short.startswith("| time-1 (3 of 4 records) | 0.60 ± 0.10 | 0.10 ± 0.00 | 0.30 ± 0.00 |")   # seed 0 only: (0.5 + 0.1) / 2
+    assert "| pds-v1 (0 of 4 records) | - | - | - | 0.38 ± 0.03 |" in text      # queued: every policy has a row
     assert "goal 16 min" in text and "time-1 14 min" in text     # 600 s + each record's 60 s (seed 0), 120 s (seed 1)
     body = readme.read_text()
     assert body.startswith("intro\n<!-- multitask -->\n") and body.endswith("<!-- /multitask -->\nrest\n")
     assert "old table" not in body and goal in body
     assert (tmp_path / "multitask" / "table.md").read_text() == text
+
+
+def test_the_sweep_runs_the_papers_four_first_then_the_rest_each_once(monkeypatch):
+    """`sweep --policies all`: goal, time-I, PDS-v1, PDS-l1, then Table I's other six in its order;
+    a list is taken as given (aliases made canonical, repeats dropped); each policy's cell is one evaluate."""
+    order = multi.sweep_order("all")
+    assert order[:4] == ["goal", "time-1", "pds-v1", "pds-l1"] and sorted(order) == sorted(multi.subgoals.POLICIES)
+    assert order[4:] == [p for p in multi.subgoals.POLICIES if p not in order[:4]]
+    assert multi.sweep_order("PDS-l1,time-I,pds-l1") == ["pds-l1", "time-1"]
+    seen = []
+    monkeypatch.setattr(multi, "evaluate", lambda a: seen.append(a) or a.policy)
+    args = multi.at_scale("course", multi.Sweep, policies="pds-v2,goal", tasks="coffee,threading")
+    assert multi.main(args) == {"pds-v2": "pds-v2", "goal": "goal"}
+    for a, policy in zip(seen, ["pds-v2", "goal"]):    # eval's configuration, so its records' keys are eval's
+        assert a == multi.at_scale("course", policy=policy, tasks="coffee,threading")
 
 
 @pytest.mark.slow
