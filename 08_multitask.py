@@ -386,8 +386,24 @@ def rows(by_policy, task_names, seeds=None):
     return "\n".join(lines) + "\n", averages
 
 
+def figure(by_policy, task_names, averages, path, what):
+    """The table as a heat-map: a policy per row (all ten), a task per column, then our average and
+    the paper's (blank where it gives none, or where records are missing)."""
+    grid = np.full((len(subgoals.POLICIES), len(task_names) + 2), np.nan)
+    for i, policy in enumerate(subgoals.POLICIES):
+        for j, t in enumerate(task_names):
+            rates = [r["success_rate"] for r in by_policy.get(policy, {}).get(t, [])]
+            grid[i, j] = np.mean(rates) if rates else np.nan
+        grid[i, -2] = averages.get(policy, np.nan)
+        grid[i, -1] = float(PAPER[policy].split()[0]) if policy in PAPER else np.nan
+    artifacts.heatmap(grid, [t.replace("_", " ") for t in task_names] + ["average", "paper (average)"],
+                      list(subgoals.POLICIES), path, f"multi-task success ({what})")
+    return grid
+
+
 def table(args):
-    """The multi-task table (every policy, every task) from the records, with the cells' wall time."""
+    """The multi-task table (every policy, every task) from the records, with the cells' wall time;
+    results/multitask/table.md, and a heat-map per mixture (table_<obs>_<scale>.png)."""
     recs = evaluation.load_cells(os.path.join(args.results, "multitask"))
     if not recs:
         raise UserError(f"no multi-task results in {args.results}/multitask/cells; run "
@@ -401,7 +417,10 @@ def table(args):
         wall = {p: max(r["train_wall_s"] for rs in v.values() for r in rs) + sum(r["wall_s"] for rs in v.values()
                                                                                 for r in rs) for p, v in by_policy.items()}
         seeds = max(r["args"]["seeds"] for r in mine)    # the count asked for, as the records say
-        text, _ = rows(by_policy, tasks_.split(","), seeds)
+        names = tasks_.split(",")
+        text, averages = rows(by_policy, names, seeds)
+        figure(by_policy, names, averages, os.path.join(args.results, "multitask", f"table_{obs}_{scale}" + (
+            "" if tuple(names) == MIMICGEN_TASKS else "_" + cli.digest(names, 6)) + ".png"), f"{obs}, {scale}")
         out.append(f"Multi-task ({obs}, {scale}; {mine[0]['multitask']['per_task']} demos per task, "
                    f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded seeds' "
                    f"rollouts: "
