@@ -61,6 +61,7 @@ import torch
 
 import artifacts
 import bc_encoder
+import claims
 import cli
 import mimicgen
 import vip
@@ -386,6 +387,26 @@ def rows(by_policy, task_names, seeds=None):
     return "\n".join(lines) + "\n", averages
 
 
+def multitask_claims(by_policy, task_names, seeds, label):
+    """The paper's claims on the policies with every record (tasks x seeds): C1 and C2 as Table I's
+    (claims.py), and Sec. V-E's own finding, "PDS-v1 achieves the highest success rate". Markdown lines."""
+    done = {p: [recs[t] for t in task_names] for p, recs in by_policy.items()
+            if all(len(recs.get(t, [])) >= seeds for t in task_names)}
+    lines = claims.success_claims(label, done)
+    stats = {p: claims.average(per_task) for p, per_task in done.items()}
+    if "pds-v1" in stats and len(stats) > 1:
+        rest = {p: v for p, v in stats.items() if p != "pds-v1"}
+        best = max(rest, key=lambda p: rest[p][0])
+        d, err = stats["pds-v1"][0] - rest[best][0], np.hypot(stats["pds-v1"][2], rest[best][2])
+        verdict = "held" if d > 0 else f"not held ({best} is higher)" if d < 0 else "not held (a tie)"
+        lines.append(f"- MT ({label}), PDS-v1 has the best multi-task average (Sec. V-E): **{verdict}**. "
+                     f"{claims.fmt('pds-v1', *stats['pds-v1'])}; best other {claims.fmt(best, *rest[best])}; "
+                     f"{claims.margin(d, err)}.")
+    else:
+        lines.append(f"- MT ({label}): needs pds-v1 and another policy with every record.")
+    return lines
+
+
 def figure(by_policy, task_names, averages, path, what):
     """The table as a heat-map: a policy per row (all ten), a task per column, then our average and
     the paper's (blank where it gives none, or where records are missing)."""
@@ -424,7 +445,9 @@ def table(args):
         out.append(f"Multi-task ({obs}, {scale}; {mine[0]['multitask']['per_task']} demos per task, "
                    f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded seeds' "
                    f"rollouts: "
-                   + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall, key=subgoals.POLICIES.index)) + ")\n\n" + text)
+                   + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall, key=subgoals.POLICIES.index)) + ")\n\n" + text
+                   + "\nClaims, on the policies with all their records:\n"
+                   + "\n".join(multitask_claims(by_policy, names, seeds, f"multi-task, {obs}, {len(names)} tasks")) + "\n")
     text = "\n".join(out)
     artifacts.write_text(os.path.join(args.results, "multitask", "table.md"), text)
     if args.readme:

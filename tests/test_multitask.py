@@ -79,11 +79,13 @@ def test_the_table_averages_per_seed_marks_missing_records_and_fills_the_readme(
     average over tasks taken per seed first, a policy short of records says so and gets no average
     where a task lacks its seed; the README's block between the markers is replaced by the table."""
     rates = {("goal", "coffee"): [0.2, 0.4], ("goal", "threading"): [0.6, 0.0],
-             ("time-1", "coffee"): [0.5, 0.7], ("time-1", "threading"): [0.1]}
+             ("time-1", "coffee"): [0.5, 0.7], ("time-1", "threading"): [0.1],
+             ("pds-v1", "coffee"): [0.5, 0.5], ("pds-v1", "threading"): [0.4, 0.6]}
     for (policy, task), rs in rates.items():
         for seed, rate in enumerate(rs):
             artifacts.write_json(str(tmp_path / "multitask" / "cells" / f"{task}_{policy}_{seed}.json"), {
                 "task": task, "obs": "image", "scale": "course", "policy": policy, "seed": seed,
+                "rollouts": [{"success": i < 10 * rate} for i in range(10)],
                 "success_rate": rate, "wall_s": 60.0 * (seed + 1), "train_wall_s": 600.0, "args": {"seeds": 2},
                 "multitask": {"tasks": ["coffee", "threading"], "per_task": 100, "factor": 2}})
     readme = tmp_path / "README.md"
@@ -95,7 +97,12 @@ def test_the_table_averages_per_seed_marks_missing_records_and_fills_the_readme(
                     f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f} | {multi.PAPER['goal']} |")
     short = next(line for line in text.splitlines() if line.startswith("| time-1 "))
     assert short.startswith("| time-1 (3 of 4 records) | 0.60 ± 0.10 | 0.10 ± 0.00 | 0.30 ± 0.00 |")   # seed 0 only: (0.5 + 0.1) / 2
-    assert "| pds-v1 (0 of 4 records) | - | - | - | 0.38 ± 0.03 |" in text      # queued: every policy has a row
+    assert "| pds-v2 (0 of 4 records) | - | - | - | 0.28 |" in text      # queued: every policy has a row
+    # the claims on the complete policies only (goal, PDS-v1; time-I lacks a record): binomial errors by hand
+    err = np.hypot(np.sqrt(2 * 0.3 * 0.7 / 20) / 2, np.sqrt(2 * 0.5 * 0.5 / 20) / 2)
+    assert f"every subgoal policy beats goal-conditioned: **held**" in text and "(1 subgoal policies)" in text
+    assert f"PDS-v1 has the best multi-task average (Sec. V-E): **held**" in text
+    assert f"margin +0.20 ± {err:.2f}" in text and "pds-v1 0.50 ± 0.05 (seeds)" in text
     assert "goal 16 min" in text and "time-1 14 min" in text     # 600 s + each record's 60 s (seed 0), 120 s (seed 1)
     body = readme.read_text()
     assert body.startswith("intro\n<!-- multitask -->\n") and body.endswith("<!-- /multitask -->\nrest\n")
