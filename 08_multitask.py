@@ -41,8 +41,8 @@ Sections
 Run
   python 08_multitask.py --policy pds-l1      # = python 06_eval.py --task multi --policy pds-l1
   -> a row per policy: success on each task (3 seeds x 10 rollouts), the average, the paper's beside.
-     About 70 min per policy on 2 cores (projected by bench/image_cell.py: a multi-task step is
-     2.4x a single-task features step), after the seven image datasets (~40 min each on one core)
+     Measured on one core beside a second lane: 9 min (goal) to ~50 min (PDS-v1) of training,
+     ~80 min for the 210 rollouts, after the seven image datasets (~40 min each on one core)
   python 08_multitask.py --obs state --tasks coffee,threading --policy time-1
   python 08_multitask.py sweep --policies all   # the ten cells, the paper's four first; resumes
   python 08_multitask.py table                # results/multitask/table.md from the records
