@@ -394,16 +394,7 @@ def multitask_claims(by_policy, task_names, seeds, label):
             if all(len(recs.get(t, [])) >= seeds for t in task_names)}
     lines = claims.success_claims(label, done)
     stats = {p: claims.average(per_task) for p, per_task in done.items()}
-    if "pds-v1" in stats and len(stats) > 1:
-        rest = {p: v for p, v in stats.items() if p != "pds-v1"}
-        best = max(rest, key=lambda p: rest[p][0])
-        d, err = stats["pds-v1"][0] - rest[best][0], np.hypot(stats["pds-v1"][2], rest[best][2])
-        verdict = "held" if d > 0 else f"not held ({best} is higher)" if d < 0 else "not held (a tie)"
-        lines.append(f"- MT ({label}), PDS-v1 has the best multi-task average (Sec. V-E): **{verdict}**. "
-                     f"{claims.fmt('pds-v1', *stats['pds-v1'])}; best other {claims.fmt(best, *rest[best])}; "
-                     f"{claims.margin(d, err)}.")
-    else:
-        lines.append(f"- MT ({label}): needs pds-v1 and another policy with every record.")
+    lines.append(claims.best_claim(stats, "pds-v1", f"MT ({label})", "PDS-v1 has the best multi-task average (Sec. V-E)"))
     return lines
 
 

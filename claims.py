@@ -50,11 +50,11 @@ def average(per_task):
     return float(p.mean()), float(np.std(by_seed)), float(np.sqrt(np.sum(p * (1 - p) / n)) / len(p))
 
 
-def fmt(name, m, s, b):
+def _fmt(name, m, s, b):
     return f"{name} {m:.2f} ± {s:.2f} (seeds) ± {b:.2f} (binomial)"
 
 
-def margin(d, err):
+def _margin(d, err):
     return f"margin {d:+.2f} ± {err:.2f}" + (" (less than twice its error: not resolved)" if abs(d) < 2 * err else "")
 
 
@@ -71,20 +71,25 @@ def success_claims(label, columns):
         below = [p for p, s in others.items() if s[0] <= g[0]]
         verdict = "held" if not below else f"not held ({', '.join(below)} at or below goal)"
         lines.append(f"- C1 ({label}), every subgoal policy beats goal-conditioned: **{verdict}**. "
-                     f"{fmt('goal', *g)}; weakest subgoal policy {fmt(weakest, *others[weakest])}; "
-                     f"{margin(d, err)} ({len(others)} subgoal policies).")
+                     f"{_fmt('goal', *g)}; weakest subgoal policy {_fmt(weakest, *others[weakest])}; "
+                     f"{_margin(d, err)} ({len(others)} subgoal policies).")
     else:
         lines.append(f"- C1 ({label}): needs goal and at least one subgoal policy.")
-    if "pds-l1" in stats and len(stats) > 1:
-        rest = {p: s for p, s in stats.items() if p != "pds-l1"}
-        best = max(rest, key=lambda p: rest[p][0])
-        d, err = stats["pds-l1"][0] - rest[best][0], np.hypot(stats["pds-l1"][2], rest[best][2])
-        verdict = "held" if d > 0 else f"not held ({best} is higher)" if d < 0 else "not held (a tie)"
-        lines.append(f"- C2 ({label}), PDS-l1 has the best average: **{verdict}**. {fmt('pds-l1', *stats['pds-l1'])}; "
-                     f"best other {fmt(best, *rest[best])}; {margin(d, err)}.")
-    else:
-        lines.append(f"- C2 ({label}): needs pds-l1 and another policy.")
+    lines.append(best_claim(stats, "pds-l1", f"C2 ({label})", "PDS-l1 has the best average"))
     return lines
+
+
+def best_claim(stats, policy, tag, claim):
+    """One Markdown line: does `policy` have the highest mean among `stats` ({policy: average(...)})?
+    The margin is to the best other policy, the two binomial errors in quadrature."""
+    if policy not in stats or len(stats) < 2:
+        return f"- {tag}: needs {policy} and another policy."
+    rest = {p: s for p, s in stats.items() if p != policy}
+    best = max(rest, key=lambda p: rest[p][0])
+    d, err = stats[policy][0] - rest[best][0], np.hypot(stats[policy][2], rest[best][2])
+    verdict = "held" if d > 0 else f"not held ({best} is higher)" if d < 0 else "not held (a tie)"
+    return (f"- {tag}, {claim}: **{verdict}**. {_fmt(policy, *stats[policy])}; "
+            f"best other {_fmt(best, *rest[best])}; {_margin(d, err)}.")
 
 
 def fluctuation_rates(cells):
@@ -108,7 +113,7 @@ def fluctuation_summary(cells):
     return (f"Fluctuation (steps per 100 whose subgoal progress drops > eta): single {s:.2f} ± {se(single):.2f}, "
             f"dual {d:.2f} ± {se(dual):.2f} (standard errors; {len(single)} and {len(dual)} rollouts); "
             f"single-subgoal policies fluctuate {more} dual (paper: 49% more). "
-            f"C4, single fluctuate more than dual: **{verdict}**, {margin(s - d, err)}.")
+            f"C4, single fluctuate more than dual: **{verdict}**, {_margin(s - d, err)}.")
 
 
 def variant_tags(settings, most=3):
