@@ -434,9 +434,8 @@ def table(args):
         figure(by_policy, names, averages, os.path.join(args.results, "multitask", f"table_{obs}_{scale}" + (
             "" if tuple(names) == MIMICGEN_TASKS else "_" + cli.digest(names, 6)) + ".png"), f"{obs}, {scale}")
         out.append(f"Multi-task ({obs}, {scale}; {mine[0]['multitask']['per_task']} demos per task, "
-                   f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded seeds' "
-                   f"rollouts: "
-                   + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall, key=subgoals.POLICIES.index)) + ")\n\n" + text
+                   f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded "
+                   f"seeds' rollouts: " + ", ".join(f"{p} {wall[p] / 60:.0f} min" for p in sorted(wall, key=subgoals.POLICIES.index)) + ")\n\n" + text
                    + "\nClaims, on the policies with all their records:\n"
                    + "\n".join(multitask_claims(by_policy, names, seeds, f"multi-task, {obs}, {len(names)} tasks")) + "\n")
     text = "\n".join(out)
