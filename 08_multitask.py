@@ -362,29 +362,31 @@ def evaluate(args):
 
 def rows(by_policy, task_names, seeds=None):
     """Markdown: one row per policy, mean +- std over seeds per task, the average over tasks (per seed,
-    then mean +- std over seeds), the paper's average beside; and {policy: average mean}. With `seeds`
+    then mean +- std over seeds), the paper's average beside; and {policy: {task: mean, "average": mean}}
+    (nan where records are missing), which the heat-map draws. With `seeds`
     (the count asked for) every policy gets a row, and one that lacks records says how many of
     tasks x seeds it has (0: queued)."""
     short = {t: t.replace("_", " ") for t in task_names}
     lines = ["| policy | " + " | ".join(short[t] for t in task_names) + " | average | paper (average) |",
              "|---|" + "---|" * (len(task_names) + 2)]
-    averages = {}
+    means = {}
     for policy in [p for p in subgoals.POLICIES if p in by_policy or seeds is not None]:
         recs = by_policy.get(policy, {})
-        cells = []
+        cells, means[policy] = [], {}
         for t in task_names:
             rates = [r["success_rate"] for r in sorted(recs.get(t, []), key=lambda r: r["seed"])]
             cells.append(f"{np.mean(rates):.2f} ± {np.std(rates):.2f}" if rates else "-")
+            means[policy][t] = float(np.mean(rates)) if rates else float("nan")
         seeds_all = sorted(set.intersection(*[{r["seed"] for r in recs.get(t, [])} for t in task_names]))
         per_seed = [np.mean([next(r["success_rate"] for r in recs[t] if r["seed"] == s) for t in task_names])
                     for s in seeds_all]     # the average over tasks, only on seeds every task has
         avg = f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f}" if per_seed else "-"
-        averages[policy] = float(np.mean(per_seed)) if per_seed else float("nan")
+        means[policy]["average"] = float(np.mean(per_seed)) if per_seed else float("nan")
         have = sum(len(recs.get(t, [])) for t in task_names)
         name = policy if seeds is None or have >= seeds * len(task_names) else \
             f"{policy} ({have} of {seeds * len(task_names)} records)"
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {avg} | {PAPER.get(policy, '-')} |")
-    return "\n".join(lines) + "\n", averages
+    return "\n".join(lines) + "\n", means
 
 
 def multitask_claims(by_policy, task_names, seeds, label):
@@ -398,15 +400,13 @@ def multitask_claims(by_policy, task_names, seeds, label):
     return lines
 
 
-def figure(by_policy, task_names, averages, path, what):
-    """The table as a heat-map: a policy per row (all ten), a task per column, then our average and
-    the paper's (blank where it gives none, or where records are missing)."""
+def figure(means, task_names, path, what):
+    """The table as a heat-map, from rows()'s means: a policy per row (all ten), a task per column,
+    then our average and the paper's (blank where it gives none, or where records are missing)."""
     grid = np.full((len(subgoals.POLICIES), len(task_names) + 2), np.nan)
     for i, policy in enumerate(subgoals.POLICIES):
-        for j, t in enumerate(task_names):
-            rates = [r["success_rate"] for r in by_policy.get(policy, {}).get(t, [])]
-            grid[i, j] = np.mean(rates) if rates else np.nan
-        grid[i, -2] = averages.get(policy, np.nan)
+        mine = means.get(policy, {})
+        grid[i, :-1] = [mine.get(t, np.nan) for t in task_names] + [mine.get("average", np.nan)]
         grid[i, -1] = float(PAPER[policy].split()[0]) if policy in PAPER else np.nan
     artifacts.heatmap(grid, [t.replace("_", " ") for t in task_names] + ["average", "paper (average)"],
                       list(subgoals.POLICIES), path, f"multi-task success ({what})")
@@ -430,8 +430,8 @@ def table(args):
                                                                                 for r in rs) for p, v in by_policy.items()}
         seeds = max(r["args"]["seeds"] for r in mine)    # the count asked for, as the records say
         names = tasks_.split(",")
-        text, averages = rows(by_policy, names, seeds)
-        figure(by_policy, names, averages, os.path.join(args.results, "multitask", f"table_{obs}_{scale}" + (
+        text, means = rows(by_policy, names, seeds)
+        figure(means, names, os.path.join(args.results, "multitask", f"table_{obs}_{scale}" + (
             "" if tuple(names) == MIMICGEN_TASKS else "_" + cli.digest(names, 6)) + ".png"), f"{obs}, {scale}")
         out.append(f"Multi-task ({obs}, {scale}; {mine[0]['multitask']['per_task']} demos per task, "
                    f"factor {mine[0]['multitask']['factor']}; wall time per policy, training + the recorded "

@@ -110,8 +110,10 @@ def test_the_table_averages_per_seed_marks_missing_records_and_fills_the_readme(
     assert (tmp_path / "multitask" / "table.md").read_text() == text
     assert [p.name for p in (tmp_path / "multitask").glob("*.png")] == [
         f"table_image_course_{multi.cli.digest(['coffee', 'threading'], 6)}.png"]     # not the seven: its own name
-    recs = {"goal": {"coffee": [{"success_rate": 0.2}, {"success_rate": 0.4}]}}
-    grid = multi.figure(recs, ["coffee", "threading"], {"goal": 0.3}, str(tmp_path / "f.png"), "test")
+    recs = {"goal": {"coffee": [{"success_rate": 0.2, "seed": 0}, {"success_rate": 0.4, "seed": 1}]}}
+    _, means = multi.rows(recs, ["coffee", "threading"])     # threading has no records: no average either
+    means["goal"]["average"] = 0.3                              # stands in for a complete policy's average
+    grid = multi.figure(means, ["coffee", "threading"], str(tmp_path / "f.png"), "test")
     np.testing.assert_allclose(grid[0], [0.3, np.nan, 0.3, 0.23])                  # mean, missing, ours, paper's
     assert np.isnan(grid[1, :3]).all() and grid[1, 3] == 0.29 and np.isnan(grid[2]).all()
 
