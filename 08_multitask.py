@@ -41,7 +41,7 @@ Sections
 Run
   python 08_multitask.py --policy pds-l1      # = python 06_eval.py --task multi --policy pds-l1
   -> a row per policy: success on each task (3 seeds x 10 rollouts), the average, the paper's beside.
-     Measured on one core beside a second lane: 9 min (goal) to ~50 min (PDS-v1) of training,
+     Measured on one core beside a second lane: 9 min (goal) to 42 min (PDS-v1) of training,
      ~80 min for the 210 rollouts, after the seven image datasets (~40 min each on one core)
   python 08_multitask.py --obs state --tasks coffee,threading --policy time-1
   python 08_multitask.py sweep --policies all   # the ten cells, the paper's four first; resumes
