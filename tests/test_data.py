@@ -50,6 +50,25 @@ def test_layout_round_trip(data, tmp_path):
     assert not os.path.exists(path + ".partial")
 
 
+def test_the_same_frames_make_the_same_file(data, tmp_path):
+    """The store keys on a file's bytes, so writing the same episodes again must give the same file.
+    Frames like a camera's (smooth, with a little noise) are what h5py's LZF filter wrote differently."""
+    import artifacts
+    rng = np.random.default_rng(0)
+    T, ramp = 20, np.add.outer(np.arange(84), np.arange(84))[None, :, :, None]           # (1, 84, 84, 1)
+    frames = ((ramp + rng.integers(0, 4, (T, 84, 84, 3))) % 256).astype(np.uint8)        # (T, 84, 84, 3)
+    ep = {**fake_episode(rng, T), "obs": {"object": rng.normal(size=(T, 5)), "agentview_image": frames}}
+    prints = set()
+    for i in range(6):
+        path = str(tmp_path / f"x{i}.hdf5")
+        data.write_dataset(path, [ep], {"env_name": "Coffee_D0", "type": 1, "env_kwargs": {}}, valid_frac=0.0)
+        prints.add(artifacts.fingerprint(path))
+        with h5py.File(path, "r") as f:
+            assert f["data/demo_0/obs/agentview_image"].compression == "gzip"
+            np.testing.assert_array_equal(f["data/demo_0/obs/agentview_image"][()], frames)
+    assert len(prints) == 1, prints
+
+
 def test_interrupted_write_leaves_nothing(data, tmp_path):
     path = str(tmp_path / "x.hdf5")
     with open(path, "w") as f:
