@@ -41,10 +41,13 @@ LOW_DIM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "obj
 IMAGE_KEYS = ["agentview_image", "robot0_eye_in_hand_image"]
 SUITE_VERSION = "pds-tasks-0.1 (robosuite 1.5 re-creation of MimicGen D0)"
 STD_FLOOR = 0.1   # observation normaliser's smallest std (docs/environment.md: why a floor)
-# How uint8 frames are stored: gzip, as robomimic writes its image datasets, one frame a chunk. Not lzf: h5py's
-# LZF filter gave other bytes for the same frames from one run to the next (its output is still exact), and the
-# results store keys on a file's bytes (docs/data.md).
-FRAME_STORAGE = {"compression": "gzip", "compression_opts": 4}
+
+
+def frame_storage(x):
+    """create_dataset's storage of uint8 frames x (T, H, W, 3): gzip, as robomimic writes its image datasets,
+    one frame a chunk. Not lzf: h5py's LZF filter gave other bytes for the same frames from one run to the next
+    (its output still exact), and the results store keys on a file's bytes (docs/data.md)."""
+    return {"compression": "gzip", "compression_opts": 4, "chunks": (1, *x.shape[1:])}
 
 
 @dataclass
@@ -107,7 +110,7 @@ def write_dataset(path, episodes, env_args, valid_frac=0.1, seed=0, attrs=None):
                 g.create_dataset("rewards", data=np.asarray(ep["rewards"], np.float32))
                 g.create_dataset("dones", data=np.asarray(ep["dones"], np.int64))
                 for k, v in ep["obs"].items():
-                    kw = {**FRAME_STORAGE, "chunks": (1, *v.shape[1:])} if v.dtype == np.uint8 else {}
+                    kw = frame_storage(v) if v.dtype == np.uint8 else {}
                     g.create_dataset(f"obs/{k}", data=v, **kw)
                 # datagen_info (MimicGen's fields, docs/data.md); track_order keeps the plan's order
                 write_tree(g.create_group("datagen_info", track_order=True),

@@ -121,7 +121,7 @@ def frames(dataset, names, workers=2):
             with h5py.File(tmp, "w") as f:
                 f.attrs["dataset"] = fp
                 for n, x in got.items():
-                    f.create_dataset(f"{CAMERA}/{n}", data=x, **data.FRAME_STORAGE, chunks=(1, *x.shape[1:]))
+                    f.create_dataset(f"{CAMERA}/{n}", data=x, **data.frame_storage(x))
             os.replace(tmp, path)
             print(f"wrote {path} ({sum(len(x) for x in got.values())} frames rendered from the stored states)")
     return got
@@ -182,7 +182,7 @@ def _write_with_frames(source, out, failed, jobs, workers, size):
             results = (pool.imap if pool else map)(run, enumerate(jobs.values()))
             for n, (frames, xml) in tqdm(zip(jobs, results), total=len(jobs), desc="render both cameras", unit="demo"):
                 for k, x in frames.items():                                  # (T, 84, 84, 3) uint8, as collect writes
-                    f["data"][n].create_dataset(f"obs/{k}", data=x, **data.FRAME_STORAGE, chunks=(1, *x.shape[1:]))
+                    f["data"][n].create_dataset(f"obs/{k}", data=x, **data.frame_storage(x))
                 f["data"][n].attrs["model_file"] = xml
             env_args = json.loads(f["data"].attrs["env_args"])
             env_args["env_kwargs"] = {**env_args.get("env_kwargs", {}), "use_camera_obs": True,
