@@ -21,6 +21,7 @@ Run
 
 Imports tasks/ (its UserError, re-exported) and mimicgen.py; imported by every later chapter as `data`.
 """
+import glob
 import json
 import os
 import shutil
@@ -84,6 +85,13 @@ class Info:
 
 
 # ============================================================================ 1. Layout
+def episode_bytes(ep):
+    """An episode's arrays' raw size: what its part of the file takes at most."""
+    arrays = [ep["actions"], ep["states"], ep["rewards"], ep["dones"], *ep["obs"].values(), *ep["signals"].values(),
+              *ep.get("provenance", {}).values()]
+    return sum(np.asarray(x).nbytes for x in arrays)
+
+
 def write_dataset(path, episodes, env_args, valid_frac=0.1, seed=0, attrs=None):
     """Write episodes in the robomimic / MimicGen layout, atomically.
 
@@ -98,6 +106,7 @@ def write_dataset(path, episodes, env_args, valid_frac=0.1, seed=0, attrs=None):
         with h5py.File(tmp, "w") as f:
             data = f.create_group("data")
             for i, ep in enumerate(episodes):
+                artifacts.room_for(tmp, episode_bytes(ep))
                 name = f"demo_{i}"
                 g = data.create_group(name)
                 T = len(ep["actions"])
@@ -183,8 +192,31 @@ def check_layout(f, path="dataset"):
 
 
 # ============================================================================ 2. Reading
+class Dataset(h5py.File):
+    """An open dataset. HDF5's own errors while reading it (a damaged file: "wrong B-tree signature", a failed
+    inflate) leave the `with` block as one UserError naming the file."""
+
+    def __exit__(self, kind, e, tb):
+        super().__exit__(kind, e, tb)
+        if kind is not None and hdf5_error(e):
+            raise damaged(self.path, e) from e
+
+
+def hdf5_error(e):
+    """Whether an exception is HDF5's about a file's bytes (h5py raises OSError, RuntimeError, or a KeyError
+    "Unable to ... open object" for a damaged header), not a bug's KeyError."""
+    return isinstance(e, (OSError, RuntimeError)) or (isinstance(e, KeyError) and "Unable to" in str(e))
+
+
+def damaged(path, e):
+    return UserError(f"{path} is damaged: HDF5 could not read it ({type(e).__name__}: {str(e).strip(chr(39)).splitlines()[0][:120]}); "
+                     f"remake it (collect or generate with --overwrite moves it aside) or pass another --dataset.")
+
+
 def open_dataset(path):
-    """Open and check a dataset; a clear error if the file is missing or malformed."""
+    """Open and check a dataset; a clear error if the file is missing, damaged or malformed."""
+    if os.path.isdir(path):
+        raise UserError(f"{path} is a folder, not a dataset file; pass the .hdf5 file's path (e.g. data/coffee.hdf5).")
     if not os.path.exists(path):
         hint = ""
         if os.path.exists(path + ".partial"):
@@ -192,13 +224,19 @@ def open_dataset(path):
         raise UserError(f"no dataset at {path}{hint}; create it with "
                         f"`python 01_data.py collect --task <task>`.")
     try:
-        f = h5py.File(path, "r")
+        f = Dataset(path, "r")
     except OSError as e:
-        raise UserError(f"{path} is not a readable HDF5 file ({e}); delete it and re-run collection.")
+        raise UserError(f"{path} is not a readable HDF5 file ({e}); make the dataset again (collect or generate "
+                        f"with --overwrite moves this one aside) or pass another --dataset.")
     try:
         check_layout(f, path)
     except UserError:
         f.close()
+        raise
+    except Exception as e:
+        f.close()
+        if hdf5_error(e):
+            raise damaged(path, e) from e
         raise
     return f
 
@@ -326,8 +364,16 @@ def _worker_episode(job, operator=None):
 def write_new(out, episodes, env_args_, args, exist_ok=False, attrs=None):
     """Write a new dataset file (artifacts.write_once: refused if it exists, unless --overwrite)."""
     t0 = time.time()
-    if artifacts.write_once(out, lambda: write_dataset(out, episodes, env_args_, args.valid_frac, args.seed, attrs),
-                            args.overwrite, exist_ok):
+    try:
+        made = artifacts.write_once(out, lambda: write_dataset(out, episodes, env_args_, args.valid_frac, args.seed,
+                                                               attrs), args.overwrite, exist_ok)
+    except Exception as e:
+        if not artifacts.no_space(e):
+            raise
+        kept = len(glob.glob(os.path.join(glob.escape(out + ".attempts"), "*.pkl")))
+        raise UserError(f"no space left writing {out}; {kept} finished attempts are kept in the journal "
+                        f"{out}.attempts; free space and rerun the same command (it resumes from them).") from None
+    if made:
         print(f"wrote {out} in {time.time() - t0:.0f} s")
         shutil.rmtree(out + ".attempts", ignore_errors=True)     # attempts' journal (`attempts`): done with
     return out

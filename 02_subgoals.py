@@ -302,6 +302,8 @@ def label_all(demos, dataset, cfg, defs=SINGLE, device="cpu"):
         T = len(d["actions"])
         out["goal"][n], out["time-1"][n] = goal(T), time_1(T, cfg.n)
         out["language-1"][n] = language_1(T, d["signals"], ordered=d.get("plan") is not None)
+    if any(not d["signals"] for d in demos.values()):
+        del out["language-1"]         # no plan signals: no language-I labels (never goal's, under its name)
     K, delta = cfg.segments, cfg.delta
     if needs_embedder(defs, cfg):
         emb, kind = embeddings(demos, dataset, cfg, device)
@@ -332,12 +334,34 @@ def label(dataset, cfg, device="cpu", defs=SINGLE):
             print(f"{path} was made from another dataset or other parameters: labelling again")
         want = sorted(set(defs) | (set(old[1]) if old is not None and old[0] == fp else set()))
         demos = data.load_demos(dataset, ["robot0_eef_pos", "object"], "all")
+        check_inputs(dataset, demos, defs, cfg)
         write_sidecar(path, fp, *label_all(demos, dataset, cfg, want, device))
     return path
 
 
+def check_inputs(dataset, demos, defs, cfg):
+    """A definition that needs what the dataset lacks is refused in one sentence naming it: language-I the
+    plan's signals (datagen_info/subtask_term_signals), the frame embedder one stored state per action to
+    render frames from (when the file stores no frames)."""
+    lacking = [n for n, d in demos.items() if not d["signals"]]
+    needs = "language-I labels" if "language-1" in defs else "time-II's rule for K (--segments 0)"
+    if lacking and ("language-1" in defs or ("time-2" in defs and cfg.segments == 0)):
+        raise data.UserError(f"{dataset}: {lacking[0]} (and {len(lacking) - 1} more demos) has no "
+                             f"datagen_info/subtask_term_signals, which {needs} need; collect or generate the "
+                             f"dataset with this project, or choose a policy without language-I (time-II: pass --segments).")
+    if needs_embedder(defs, cfg) and cfg.embedder != "state" and not vip.has_frames(dataset):
+        short = [f"{n} ({len(d['states'])} states, {len(d['actions'])} actions)" for n, d in demos.items()
+                 if len(d["states"]) != len(d["actions"])]
+        if short:
+            raise data.UserError(f"{dataset}: {short[0]} has not one state per action, so its frames cannot be "
+                                 f"rendered for the visual subgoals; remake the dataset, or choose a policy "
+                                 f"without visual-I/II.")
+
+
 def write_sidecar(path, fp, labels, extra):
     tmp = path + ".partial"
+    artifacts.room_for(tmp, sum(np.asarray(x).nbytes for per_demo in [*labels.values(), extra["uvd_points"],
+                                                                      extra["embedding"]] for x in per_demo.values()))
     with h5py.File(tmp, "w") as f:
         f.attrs["fingerprint"], f.attrs["embedder"] = json.dumps(fp), extra["embedder"]
         f.attrs["segments"], f.attrs["delta"] = extra["segments"], extra["delta"]   # as used (a rule's value)

@@ -152,10 +152,11 @@ def mode(args):
 def with_paths(args):
     """Default paths where none was given (docs/names.md): data/<task>[_image][_<scale>].hdf5 and
     runs/<task>/<obs>/<scale>/<policy>, plus a hash of the configuration where it is not the scale's."""
-    args = dataclasses.replace(args, threads=args.threads or torch.get_num_threads())   # the count used
-    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy, threads=args.threads),
-                       ("steps",))
-    mine = cli.outcome(args, ("steps",))
+    args = dataclasses.replace(args, threads=args.threads or torch.get_num_threads(),   # the count used
+                               dataset=os.fspath(args.dataset), run=os.fspath(args.run))  # a Path: saved as text
+    # --steps is part of a run's identity: the cyclical beta schedule (Eq. 11) spans the whole run
+    base = cli.outcome(at_scale(args.scale, task=args.task, obs=args.obs, policy=args.policy, threads=args.threads))
+    mine = cli.outcome(args)
     variant = "" if mine == base else "-" + cli.digest(mine)
     name = (f"{args.task}{'_image' if args.obs == 'image' else ''}{'' if args.scale == 'course' else '_' + args.scale}"
             f"{'' if args.demos_from == 'generated' else '_scripted'}")
@@ -353,11 +354,17 @@ def check_terms(terms, step, ckpt_path, limit=1e6):
 
 # ============================================================================ 6. Training loop
 def matching_checkpoint(args, path):
-    """The run folder's checkpoint if it is this configuration's (another dataset version's: moved aside)."""
+    """The run folder's checkpoint if it is this configuration's, its length included (another dataset
+    version's: moved aside). A run of another --steps is another run, even to resume: beta's cyclical schedule
+    (Eq. 11) is laid over the whole run, so step k of a 60-step run is not step k of a 120-step one."""
     if not os.path.exists(path):
         return None
     ck = load_checkpoint(path)
-    asked, had = cli.outcome(args, ("steps",)), cli.outcome(cli.from_dict(Args, ck["args"]), ("steps",))
+    asked, had = cli.outcome(args), cli.outcome(cli.from_dict(Args, ck["args"]))
+    if had.get("steps") != args.steps:
+        raise TrainingError(f"{path} is a {had.get('steps')}-step run (at step {ck['step']}), not --steps {args.steps}; "
+                            f"beta's cyclical schedule spans a run's length, so it cannot become one: pass "
+                            f"--steps {had.get('steps')}, another --run, or leave --run out (each length has its own folder).")
     diff = [f"{k} {had.get(k)!r} (asked {v!r})" for k, v in asked.items() if had.get(k) != v]
     if diff:
         raise TrainingError(f"{path} is another run: {', '.join(diff[:4])}; pass another --run, or leave --run "
@@ -461,7 +468,8 @@ def train_locked(args, ckpt_path, csv_path, source=ONE_TASK):
             if (step + 1) % args.ckpt_every == 0 or stop:
                 save(step + 1)
             if stop:
-                raise TrainingError(f"interrupted: checkpoint {ckpt_path} at step {step + 1}; continue with --resume")
+                raise TrainingError(f"interrupted ({stop[0]}): checkpoint {ckpt_path} at step {step + 1}; "
+                                    f"continue with --resume")
     save(args.steps)
     artifacts.plot_losses(csv_path, os.path.join(args.run, "losses.png"))
     print(f"trained {args.policy} on {args.task} ({args.obs}, {args.scale}) in {time.time() - t0:.0f} s -> {ckpt_path}")

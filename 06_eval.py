@@ -42,6 +42,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
+import traceback
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,10 +131,33 @@ def cell_path(results, task, obs, policy, scale, key, seed):
     return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__{key}__seed{seed}.json")
 
 
+RECORD = ("task", "obs", "policy", "scale", "rollouts")   # what every record (06's, 07's, 08's) holds and tables read
+
+
+def read_record(path):
+    """A result record, or None if there is none; a truncated, damaged or hollow one (a field of RECORD
+    missing, no rollouts, a rollout without its success) is moved aside and named in one line (a rerun of
+    its cell redoes it)."""
+    def reader(p):
+        rec = artifacts.read_json(p)
+        rollouts = rec.get("rollouts") if isinstance(rec, dict) else None
+        if not (all(k in rec for k in RECORD) and isinstance(rec.get("outcome", {}), dict) and isinstance(rollouts, list)
+                and rollouts and all(isinstance(r, dict) and "success" in r for r in rollouts)):
+            raise ValueError("a field or the rollouts missing")
+        return rec
+    return artifacts.read(path, reader, "result record")
+
+
+def check_results(results):
+    """--results names a folder (made if missing), never a file: refused before any work."""
+    if os.path.exists(results) and not os.path.isdir(results):
+        raise UserError(f"--results {results} is a file; pass the results folder (the one holding cells/, e.g. results).")
+
+
 def load_cells(results):
     """Every record; a corrupted one is named and moved aside (a rerun of its cell redoes it)."""
-    paths = sorted(glob.glob(os.path.join(results, "cells", "*.json")))
-    return [artifacts.read(p, artifacts.read_json, "result record") for p in paths]
+    check_results(results)
+    return [read_record(p) for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
 
 
 def summarise(records):
@@ -150,11 +174,15 @@ class Agent:
     planner re-plans l_t from the prior at every step; `subgoal` holds its decoded subgoal(s).
     The networks are rebuilt from the configuration the checkpoint stores."""
 
-    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True, task=None):
+    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True, task=None, dataset=None):
         torch.set_flush_denormal(True)   # trained weights: denormal arithmetic is slow on CPUs
-        # task: the one it acts in (unused here; 08's multi-task Agent needs it)
+        # task: the one it acts in (unused here; 08's multi-task Agent needs it). dataset: where the training
+        # data are now (the command's --dataset), which may not be the path the checkpoint stored (moved, or
+        # relative to another folder); the progress map and frozen features read it
         ck = training.load_checkpoint(ckpt_path, device)
         self.args, self.stats, self.env_args = cli.from_dict(training.Args, ck["args"]), ck["stats"], ck["env_args"]
+        if dataset:
+            self.args = dataclasses.replace(self.args, dataset=dataset)
         self.mode = training.mode(self.args)       # state | image (frames in, frames decoded) | features
         self.parts, self.image = subgoals.parts(self.args.policy), self.mode == "image"
         self.device, self.sample, self.decode = device, sample, decode
@@ -349,13 +377,26 @@ def expert_success(rollouts):
 _W = {}
 
 
-def _init_worker(ckpt, task, eta, horizon, sample, agent_cls=None):
+class WorkerStartError(UserError):
+    """A rollout worker could not start: the command fails with the worker's reason (never a respawn loop)."""
+
+
+def _init_worker(*init):
+    """A Pool respawns a worker whose initializer raises, for ever: the failure is kept and raised by its first job."""
+    try:
+        _start_worker(*init)
+    except Exception as e:
+        _W["error"] = (str(e) if isinstance(e, UserError) else
+                       f"{type(e).__name__}: {e}\n{''.join(traceback.format_exception(e))}")
+
+
+def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     import tasks
     Env, _ = tasks.get(task)
     module, _, name = (agent_cls or "06_eval:Agent").partition(":")       # 08's multi-task agent: its own
-    agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task)
+    agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task, dataset=dataset)
     image = agent.args.obs == "image"
     _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
               expert_env=Env(use_camera_obs=False) if image else None,   # image trials: the expert unrendered
@@ -369,19 +410,22 @@ def goal_code():
 
 
 def _run(job):
+    if "error" in _W:
+        raise WorkerStartError(f"a rollout worker could not start: {_W['error']}")
     seed, i = job
     r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"], expert_env=_W["expert_env"], goals=_W["goals"])
     r["fluctuations"] = fluctuations(r["progress"], _W["eta"]) if r["progress"] else 0
     return r
 
 
-def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode", agent_cls=None):
+def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode", agent_cls=None, dataset=None):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
     are the same single-thread ones whatever the count); results in job order, as they come.
-    agent_cls: "module:Class" of the agent (default this file's Agent)."""
+    agent_cls: "module:Class" of the agent (default this file's Agent); dataset: the training data's path
+    as the command was given it (default the checkpoint's). A worker that cannot start fails the command."""
     ctx = mp.get_context("spawn")
     with ctx.Pool(max(1, workers), initializer=_init_worker,
-                  initargs=(ckpt, task, eta, horizon, act_latent == "sample", agent_cls)) as pool:
+                  initargs=(ckpt, task, eta, horizon, act_latent == "sample", agent_cls, dataset)) as pool:
         yield from tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout")
 
 
@@ -403,6 +447,7 @@ def evaluate(args):
     if args.act_latent not in ("mode", "sample"):
         raise UserError(f"unknown --act-latent {args.act_latent!r}; choose mode or sample.")
     args = resolve_counts(args)
+    check_results(args.results)
     targs = train_args(args)
     ckpt = os.path.join(targs.run, "checkpoint.pt")
     training.prepare(targs) if not os.path.exists(targs.dataset) else None     # the records need its hash
@@ -412,7 +457,7 @@ def evaluate(args):
     if not all(os.path.exists(p) for p in paths):
         training.train(targs)              # a no-op when the checkpoint is complete
     records = run_seeds(args, ckpt, args.task, paths, {"key": key, "outcome": outcome, "scale": scale,
-                                                        "data": mimicgen.kind(targs.dataset)})
+                                                        "data": mimicgen.kind(targs.dataset)}, dataset=targs.dataset)
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
           f"({args.seeds} seeds x {args.rollouts} rollouts; the expert that gives the goals succeeded in "
@@ -422,14 +467,14 @@ def evaluate(args):
     return records
 
 
-def run_seeds(args, ckpt, task, paths, fields, agent_cls=None):
+def run_seeds(args, ckpt, task, paths, fields, agent_cls=None, dataset=None):
     """The records at `paths` (seed s at paths[s]) of a checkpoint on a task: the missing seeds' rollouts
     run in one pool, and each seed is written when its rollouts are done. fields: the record's key,
-    outcome, scale, data (and whatever else it should hold)."""
+    outcome, scale, data (and whatever else it should hold); dataset: the training data's path now."""
     with contextlib.ExitStack() as held:
         for path in paths:                 # a second evaluator of these records waits, then reuses them
             held.enter_context(artifacts.locked(path))
-        records = [artifacts.read(path, artifacts.read_json, "result record") for path in paths]
+        records = [read_record(path) for path in paths]
         if any(rec is not None and rec.get("outcome") != fields["outcome"] for rec in records):
             raise UserError(f"{os.path.dirname(paths[0])} holds a record of other settings under key {fields['key']} "
                             f"(a collision); move it away and rerun.")
@@ -438,7 +483,7 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None):
             outs, t0 = [], time.time()
             for o in run_rollouts(ckpt, task, [(seed, i) for seed in todo for i in range(args.rollouts)],
                                   args.workers, args.eta, f"{args.policy} {task} seeds {todo}", args.horizon,
-                                  args.act_latent, agent_cls):
+                                  args.act_latent, agent_cls, dataset):
                 outs.append(o)
                 if len(outs) % args.rollouts == 0:
                     seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
@@ -457,6 +502,7 @@ def sweep(args):
     import tasks
     if args.backend not in ("local", "ray"):
         raise UserError(f"unknown --backend {args.backend!r}; choose local or ray.")
+    check_results(args.results)
     policies = subgoals.POLICIES if args.policies == "all" else [subgoals.canonical(p) for p in args.policies.split(",")]
     cells = [cli.narrow(Args, args, task=task, policy=policy, video=0)
              for task in [tasks.resolve(t) for t in args.tasks.split(",")] for policy in policies]

@@ -172,17 +172,13 @@ def trials(args, task, obs, policy):
     outcome, key = evaluation.record_key(targs, targs.dataset, trials=args.trials)
     path = evaluation.cell_path(args.results, task, obs, policy, "pushing", key, args.seed)
     with artifacts.locked(path):       # one writer per record; a second waits, then reuses it
-        rec = artifacts.read(path, artifacts.read_json, "result record")
+        rec = evaluation.read_record(path)
         if rec is not None and rec.get("outcome") == outcome:
             return rec
-        ckpt = train_one(args, task, obs, policy)
-        trained = training.load_checkpoint(ckpt)["step"]
-        if trained != steps(args, obs):   # a longer run is kept; a shorter one resumed
-            raise training.TrainingError(f"{os.path.dirname(ckpt)} holds a {trained}-step run, not "
-                                         f"--steps {steps(args, obs)}; pass that --steps, or another --runs folder.")
+        ckpt = train_one(args, task, obs, policy)      # 05 refuses a run of another length (its --steps)
         t0 = time.time()
         outs = list(evaluation.run_rollouts(ckpt, task, [(args.seed, i) for i in range(args.trials)], args.workers, 0.1,
-                                            f"trials {policy} {task}"))
+                                            f"trials {policy} {task}", dataset=targs.dataset))
         rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing", "key": key,
                "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": artifacts.commit(),
                "args": dataclasses.asdict(args), "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),

@@ -179,8 +179,8 @@ def train_args(args, run=None):
     if run is None:   # runs/<manifest's name>/<policy>[-<hash of a configuration other than the scale's>]
         base = train_args(resolve(at_scale(args.scale, obs=args.obs, policy=args.policy, tasks=args.tasks,
                                            threads=args.threads, data_dir=args.data_dir)), run="")
-        mine = cli.outcome(targs, ("steps",))           # as 05's: more --steps continue the same run
-        variant = "" if mine == cli.outcome(base, ("steps",)) else "-" + cli.digest(mine)
+        mine = cli.outcome(targs)                       # as 05's: another --steps is another run
+        variant = "" if mine == cli.outcome(base) else "-" + cli.digest(mine)
         stem = os.path.splitext(os.path.basename(targs.dataset))[0]     # the mixture: its obs, scale, data, tasks
         targs = dataclasses.replace(targs, run=os.path.join("runs", stem, args.policy + variant))
     return targs
@@ -315,8 +315,8 @@ class MultiAgent(evaluation.Agent):
     """06's Agent of a multi-task checkpoint, acting in `task`: the state mixture pads the task's object
     vector as in training; subgoal progress (fluctuations) is measured against that task's demos."""
 
-    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True, task=None):
-        super().__init__(ckpt_path, device, sample, decode)
+    def __init__(self, ckpt_path, device="cpu", sample=False, decode=True, task=None, dataset=None):
+        super().__init__(ckpt_path, device, sample, decode, dataset=dataset)
         members = self.env_args["members"]
         if task not in members:
             raise UserError(f"{ckpt_path} was trained on {', '.join(members)}, not {task}.")

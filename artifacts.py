@@ -24,13 +24,16 @@ Imported by 01_data.py and later chapters; imports the standard library and task
 """
 import contextlib
 import csv
+import errno
 import fcntl
 import glob
 import hashlib
 import json
 import os
 import pickle
+import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -65,15 +68,17 @@ def locked(path):
 
 @contextlib.contextmanager
 def interrupt_flag():
-    """Ctrl-C inside the block appends to the yielded list instead of raising (a training loop
-    finishes its step and writes a checkpoint); the previous handler comes back afterwards."""
-    import signal
-    stop = []
-    old = signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    """Ctrl-C (SIGINT) or a scheduler's SIGTERM inside the block appends the signal's name to the yielded list
+    instead of ending the process (a training loop finishes its step and writes a checkpoint); the previous
+    handlers come back afterwards."""
+    stop, old = [], {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        old[sig] = signal.signal(sig, lambda num, _: stop.append(signal.Signals(num).name))
     try:
         yield stop
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def fingerprint(path):
@@ -114,11 +119,44 @@ def write_once(path, write, overwrite=False, exist_ok=False):
         return True
 
 
+# What the project builds beside a dataset <stem>.hdf5, by the exact name after <stem>: 02's subgoal labels and
+# plots, vip.py's frames, weights and features, bc_encoder.py's weights and features, fig4.py's inversion
+# decoder, 08's features through a mixture's shared encoder (its manifest's stem starts with "multi").
+BESIDE = re.compile(r"\.(subgoals\.hdf5|frames\.hdf5|vip\.pt|features\.hdf5|bc\.pt|bc\.features\.hdf5|variance\.png"
+                    r"|timeline_demo_\d+\.png|inverse\.pt|multi\w*(\.bc)?\.features\.hdf5)")
+
+
+HEADROOM = 1 << 20   # bytes an HDF5 file's closing writes (headers, B-trees) may still need
+
+
+def room_for(path, nbytes):
+    """Raise ENOSPC (an OSError, as the disk would) unless `path`'s disk has `nbytes` + HEADROOM free. HDF5
+    meeting a full disk mid-file cannot be recovered from (h5py prints its errors and the process segfaults
+    on closing), so each writer checks before each item: raw sizes, an upper bound for compressed frames."""
+    free = shutil.disk_usage(os.path.dirname(os.path.abspath(path))).free
+    if free < nbytes + HEADROOM:
+        raise OSError(errno.ENOSPC, f"No space left on device ({free >> 10} KiB free, about "
+                                    f"{(nbytes + HEADROOM) >> 10} KiB needed)", path)
+
+
+def no_space(e):
+    """Whether an exception (or one it came from: h5py wraps HDF5's errors) is a full disk or quota."""
+    while e is not None:
+        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if "No space left" in str(e) or "errno = 28" in str(e):     # HDF5's message for ENOSPC
+            return True
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def retire(path):
-    """Move a file that is being replaced, and what was built beside it, aside, never deleted.
-    Checkpoints and result records carry the old file's fingerprint: they are stale now."""
-    for p in sorted(glob.glob(glob.escape(os.path.splitext(path)[0]) + ".*")):
-        if not p.endswith(".lock") and ".retired-" not in p and ".corrupt-" not in p:
+    """Move a file that is being replaced, and what the project built beside it (BESIDE), aside, never deleted;
+    a user's own files that share the stem (`t.v2.hdf5`, `t.notes.txt`) stay. Checkpoints and result records
+    carry the old file's fingerprint: they are stale now."""
+    stem = os.path.splitext(path)[0]
+    for p in sorted({path, *glob.glob(glob.escape(stem) + ".*")}):
+        if os.path.exists(p) and (p == path or BESIDE.fullmatch(p[len(stem):])):
             print(f"moved {p} aside to {set_aside(p, 'retired')}")
 
 
@@ -167,7 +205,7 @@ class Journal:
             with open(stamp + ".partial", "w") as f:
                 f.write(text)
             os.replace(stamp + ".partial", stamp)
-        self.found = len(glob.glob(os.path.join(folder, "*.pkl")))
+        self.found = self.count()
 
     def run(self, worker, item):
         """worker(job) for item (i, job), or item i's stored result (a worker process may call this)."""
@@ -177,10 +215,18 @@ class Journal:
             with open(path, "rb") as f:
                 return pickle.load(f)
         out = worker(job)
-        with open(path + ".partial", "wb") as f:
-            pickle.dump(out, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(path + ".partial", path)
+        try:
+            with open(path + ".partial", "wb") as f:
+                pickle.dump(out, f, protocol=pickle.HIGHEST_PROTOCOL)
+            os.replace(path + ".partial", path)
+        finally:                                   # a full disk: no half item left behind
+            if os.path.exists(path + ".partial"):
+                os.remove(path + ".partial")
         return out
+
+    def count(self):
+        """How many items are finished (kept for a rerun)."""
+        return len(glob.glob(os.path.join(self.folder, "*.pkl")))
 
 
 def torch_save(path, obj):

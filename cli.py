@@ -3,7 +3,9 @@ convention: a field is a flag, its docstring line the --help), sub-commands, and
 boundary checks.
 
 - `run(main, commands)`: parse, check, call `main(args)`. A `UserError` (bad input) prints
-  one line on stderr and exits 2; any other exception is a bug and keeps its traceback.
+  one line on stderr and exits 2, and so does an OSError the user fixes by choosing a path
+  (`os_error`: a name too long, a file in a folder's place, a full disk); any other exception
+  is a bug and keeps its traceback.
 - The number types: `Count` (an int >= 1), `Natural` (an int >= 0), `Positive` and
   `NonNegative` floats, `Sizes` (layer sizes, each >= 1). A field declared with one is
   checked where it comes in from the user, with a sentence naming the flag.
@@ -12,9 +14,10 @@ boundary checks.
   checkpoint's dict), `outcome` (the fields that can change a result, for keys and checks),
   `digest` (their short hash), `narrow` (one configuration class from another).
 
-Imports tasks/ (its UserError); imported by 01_data.py and later chapters.
+Imports tasks/ (its UserError) and artifacts.py (no_space); imported by 01_data.py and later chapters.
 """
 import dataclasses
+import errno
 import hashlib
 import inspect
 import json
@@ -25,6 +28,7 @@ from typing import Annotated
 
 import tyro
 
+import artifacts
 from tasks import UserError
 
 
@@ -143,3 +147,32 @@ def run(main, commands, default=None, defaults=None, argv=None):
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except OSError as e:                  # a path the system refuses: the user's to change, in one line
+        line = os_error(e)
+        if line is None:
+            raise
+        print(f"error: {line}", file=sys.stderr)
+        sys.exit(2)
+
+
+# What to do about a path the operating system refuses (a name too long, a file where a folder should be,
+# a full disk, no permission); other OS errors keep their traceback.
+OS_ADVICE = {errno.ENAMETOOLONG: "pass a shorter --run, --out or --results name",
+             errno.ENOTDIR: "a file stands where a folder is needed; pass a folder's path, or move the file",
+             errno.EISDIR: "a folder stands where a file is needed; pass a file's path",
+             errno.EEXIST: "a file stands where a folder is needed; pass a folder's path, or move the file",
+             errno.ENOSPC: "free space and rerun (finished work is kept and resumed)",
+             errno.EDQUOT: "free space and rerun (finished work is kept and resumed)",
+             errno.EACCES: "pass a path you can write to",
+             errno.EROFS: "pass a path you can write to"}
+
+
+def os_error(e):
+    """One line for an OSError a user can fix by choosing another path, or None."""
+    if artifacts.no_space(e):
+        e = OSError(errno.ENOSPC, "No space left on device", getattr(e, "filename", None))
+    advice = OS_ADVICE.get(e.errno)
+    if advice is None:
+        return None
+    where = f" ({e.filename[:80]}{'...' if len(e.filename) > 80 else ''})" if isinstance(e.filename, str) else ""
+    return f"{e.strerror or e}{where}; {advice}."

@@ -71,7 +71,7 @@ def write(args, ckpt, evaluation):
     import imageio
     import tasks
     Env, _ = tasks.get(args.task)
-    agent = evaluation.Agent(ckpt, sample=args.act_latent == "sample")
+    agent = evaluation.Agent(ckpt, sample=args.act_latent == "sample", dataset=args.dataset or None)  # --dataset, if given
     env = Env(use_camera_obs=True, horizon=args.horizon or None)
     if not agent.image and agent.models["planner"] is not None:
         agent.render_subgoal = SubgoalRenderer(agent, Env)

@@ -118,6 +118,7 @@ def frames(dataset, names, workers=2):
         if got is None:
             got = render_frames(dataset, names, workers)
             tmp = path + ".partial"
+            artifacts.room_for(tmp, sum(x.nbytes for x in got.values()))
             with h5py.File(tmp, "w") as f:
                 f.attrs["dataset"] = fp
                 for n, x in got.items():
@@ -181,6 +182,7 @@ def _write_with_frames(source, out, failed, jobs, workers, size):
             run = functools.partial(journal.run, _render_cameras)
             results = (pool.imap if pool else map)(run, enumerate(jobs.values()))
             for n, (frames, xml) in tqdm(zip(jobs, results), total=len(jobs), desc="render both cameras", unit="demo"):
+                artifacts.room_for(tmp, sum(x.nbytes for x in frames.values()))
                 for k, x in frames.items():                                  # (T, 84, 84, 3) uint8, as collect writes
                     f["data"][n].create_dataset(f"obs/{k}", data=x, **data.frame_storage(x))
                 f["data"][n].attrs["model_file"] = xml
@@ -346,6 +348,7 @@ def features(dataset, weights, device="cpu", path=None):
                 got = {n: camera_features(enc, [f["data"][n]["obs"][k][()] for k in data.IMAGE_KEYS], device)
                        for n in tqdm(names, desc="frozen features", unit="demo")}
             tmp = path + ".partial"
+            artifacts.room_for(tmp, sum(x.nbytes for x in got.values()))
             with h5py.File(tmp, "w") as f:
                 f.attrs["fingerprint"] = fp
                 for n, x in got.items():

@@ -48,8 +48,6 @@ def attempts(worker, job, n, workers=1, max_attempts=None, keep_failures=False, 
             batch = [(started + i, job(started + i)) for i in range(min(max(2 * workers, 1), max_attempts - started))]
             started += len(batch)
             for ep in (pool.imap(run, batch) if pool else map(run, batch)):
-                if kept >= n:
-                    break
                 finished += 1
                 kept += bool(ep["success"])
                 bar.set_postfix(episodes=finished, success_rate=f"{kept / finished:.2f}", refresh=False)
@@ -58,6 +56,8 @@ def attempts(worker, job, n, workers=1, max_attempts=None, keep_failures=False, 
                     tally.update(attempts=finished, successes=kept)
                 if ep["success"] or keep_failures:
                     yield ep
+                if kept >= n:         # before the next item: map would run one more attempt to look at it
+                    break
         done = True
     finally:   # done: the batch in flight finishes (terminate() can kill a worker mid-write, locking the pipe)
         bar.close()

@@ -98,6 +98,10 @@ def build(out, hidden_tests=False, keep=()):
     region, as the kit's check makes it). Returns {file: number of regions stubbed}."""
     if os.path.exists(out):
         raise UserError(f"{out} exists; pass a new --out folder (the student copy is written from scratch).")
+    real = os.path.realpath(out)
+    if os.path.commonpath([real, os.path.realpath(ROOT)]) == os.path.realpath(ROOT):
+        raise UserError(f"{out} is inside the repository ({ROOT}); pass a folder outside it (a copy inside would be "
+                        f"copied into the next one, and the repository's tests would collect the stubs).")
     stubbed, removed, texts = {}, [], {}
     for rel in files():
         if hidden_tests and rel.startswith("assignments/tests/"):

@@ -181,7 +181,10 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     args = evaluation.at_scale("course", policy="pds-l1", seeds=2, rollouts=1, workers=1, steps=20, horizon=30,
                                log_every=10, dataset=coffee_file[0], results=str(tmp_path / "res"))
     run = training.with_paths(evaluation.train_args(args)).run
-    assert run == os.path.join("runs", "coffee", "state", "course", "pds-l1")   # the scale's own configuration
+    # --steps 20 is not the course scale's: a run of its own (the beta schedule spans the run's length)
+    assert run.startswith(os.path.join("runs", "coffee", "state", "course", "pds-l1-"))
+    assert training.with_paths(evaluation.train_args(dataclasses.replace(args, steps=evaluation.at_scale("course").steps))
+                               ).run == os.path.join("runs", "coffee", "state", "course", "pds-l1")   # the scale's own
     os.makedirs(run)
     os.symlink(tiny_run, os.path.join(run, "checkpoint.pt"))
     args = dataclasses.replace(args, threads=evaluation.train_args(args).threads)    # as evaluate resolves it

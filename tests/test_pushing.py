@@ -105,7 +105,7 @@ def test_errors_say_what_to_do(tiny):
 def test_a_run_longer_than_asked_is_an_error_not_a_silent_mismatch(tiny):
     args, _ = tiny
     shorter = dataclasses.replace(pushing.resolve(args), steps=3, results=args.results + "_short")
-    with pytest.raises(training.TrainingError, match="holds a 6-step run"):
+    with pytest.raises(training.TrainingError, match=r"is a 6-step run \(at step 6\), not --steps 3"):
         pushing.trials(shorter, "push1", "state", "goal")
 
 
