@@ -105,6 +105,9 @@ class Plot:
 SINGLE = ["goal", "time-1", "time-2", "visual-1", "visual-2", "language-1"]
 DUAL = {"pds-t2": "time-2", "pds-v1": "visual-1", "pds-v2": "visual-2", "pds-l1": "language-1"}
 POLICIES = SINGLE + list(DUAL)        # the ten policies of Table I, in its column order
+# not in Table I: robomimic's BC-RNN-GMM at our sizes, the goal policy with its goal input removed (a
+# diagnosis baseline, docs/diagnosis.md: if it fails too, the data or the task is the obstacle)
+BASELINES = ["bc-rnn"]
 ALIASES = {"goal-cond.": "goal", "goal-conditioned": "goal", "time-i": "time-1", "time-ii": "time-2",
            "visual-i": "visual-1", "visual-ii": "visual-2", "language-i": "language-1", "pds-i1": "pds-l1"}
 
@@ -112,19 +115,19 @@ ALIASES = {"goal-cond.": "goal", "goal-conditioned": "goal", "time-i": "time-1",
 def canonical(name):
     """Our spelling of a definition or policy name (the paper's are aliases), made once, at the CLI."""
     key = ALIASES.get(name.strip().lower(), name.strip().lower())
-    if key not in POLICIES:
-        raise data.UserError(f"unknown subgoal definition {name!r}; choose one of: {', '.join(POLICIES)}.")
+    if key not in POLICIES + BASELINES:
+        raise data.UserError(f"unknown subgoal definition {name!r}; choose one of: {', '.join(POLICIES + BASELINES)}.")
     return key
 
 
 def parts(policy):
     """The subgoal definitions a policy conditions on, in the planner's order: [] for the
-    goal-conditioned baseline (no planner: it reads g), [c] for a single definition, and
-    [time-I, X] for a dual one (PDS: one latent, both reconstructed)."""
-    if policy not in POLICIES:
-        raise data.UserError(f"unknown policy {policy!r}; choose one of: {', '.join(POLICIES)} "
+    goal-conditioned baseline (no planner: it reads g) and for BC-RNN (no planner, no goal), [c] for a
+    single definition, and [time-I, X] for a dual one (PDS: one latent, both reconstructed)."""
+    if policy not in POLICIES + BASELINES:
+        raise data.UserError(f"unknown policy {policy!r}; choose one of: {', '.join(POLICIES + BASELINES)} "
                         f"(the command line also takes the paper's spellings).")
-    return [] if policy == "goal" else ["time-1", DUAL[policy]] if policy in DUAL else [policy]
+    return [] if policy in ("goal", "bc-rnn") else ["time-1", DUAL[policy]] if policy in DUAL else [policy]
 
 
 # ============================================================================ 1. Definitions

@@ -138,6 +138,13 @@ class ObsEncoder(nn.Module):
         return torch.cat(feats + [x], -1)                                    # (B, T, 2F + P)
 
 
+class NoGoal(nn.Module):
+    """BC-RNN's "goal encoder": the goal removed, an empty cond (B, 0), so the LSTM reads the observation only."""
+
+    def forward(self, g):
+        return g.new_zeros(len(g), 0)
+
+
 # ============================================================================ 3. Policy
 class Policy(nn.Module):
     """LSTM over [observation features, cond] -> GMM over actions. cond is the planner's

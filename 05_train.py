@@ -70,7 +70,8 @@ class Args:
     encoder, frozen, its per-frame features cached: a step costs about a state step; the course scale's) | bc (the
     same with an encoder pretrained by behaviour cloning on the dataset, bc_encoder.py; docs/models.md)"""
     policy: str = "pds-l1"
-    """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too)"""
+    """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too);
+    bc-rnn, a baseline outside Table I (the goal policy without its goal)"""
     scale: str = "paper"
     """course (a 2-core laptop; the command line's default) | paper (the paper's sizes: this dataclass's defaults)"""
     steps: cli.Count = 100_000
@@ -96,6 +97,9 @@ class Args:
     """continue from the run folder's checkpoint"""
     ckpt_every: cli.Count = 500
     """steps between checkpoints"""
+    keep_every: cli.Natural = 0
+    """also keep the checkpoint of every this many steps as checkpoint_<step>.pt, to evaluate the run along the
+    way (06's --at-step); 0: none. The run is the same either way"""
     log_every: cli.Count = 50
     """steps between rows of losses.csv"""
     workers: cli.Count = 2
@@ -264,6 +268,8 @@ def build_models(args, dims):
     if n_sub:
         planner = cvae.Planner(dims["obs_dim"], n_sub, args.planner, image, args.subgoals.vip_dim)
         cond_dim = args.planner.latent
+    elif args.policy == "bc-rnn":   # BC-RNN (a diagnosis baseline, not Table I's): no goal at all
+        goal_enc, cond_dim = gmm_rnn.NoGoal(), 0
     else:   # goal-conditioned baseline: the policy reads the goal itself
         feat = args.policy_net.image_feat
         goal_enc = cvae.CameraEncoder(feat) if image else torch.nn.Identity()
@@ -329,6 +335,11 @@ def save_checkpoint(path, models, opts, args, dims, stats, env_args, step, rng):
             "opts": {k: o.state_dict() for k, o in opts.items()},
             "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}}
     artifacts.torch_save(path, ckpt)
+
+
+def kept_path(run, step):
+    """Where --keep-every keeps the run's checkpoint of `step`."""
+    return os.path.join(run, f"checkpoint_{step}.pt")
 
 
 def load_checkpoint(path, device="cpu"):
@@ -440,7 +451,10 @@ def train_locked(args, ckpt_path, csv_path, source=ONE_TASK):
         print(f"resuming {ckpt_path} at step {start}")
     artifacts.rewind_log(csv_path, start)
     valid_starts = np.random.default_rng(12345).integers(len(valid["seq"]), size=batch_size) if valid else None
-    save = lambda step: save_checkpoint(ckpt_path, models, opts, args, dims, stats, env_args, step, rng)
+    def save(step):
+        save_checkpoint(ckpt_path, models, opts, args, dims, stats, env_args, step, rng)
+        if args.keep_every and step % args.keep_every == 0:    # a copy the run never touches again
+            artifacts.copy_file(ckpt_path, kept_path(args.run, step))
     t0 = time.time()
     bar = tqdm(range(start, args.steps), initial=start, total=args.steps, desc=f"train {args.policy}", unit="step")
     with artifacts.interrupt_flag() as stop, contextlib.closing(bar):   # Ctrl-C: the step finishes, then a checkpoint
@@ -465,7 +479,7 @@ def train_locked(args, ckpt_path, csv_path, source=ONE_TASK):
                        **terms, **valid_nll(models, valid, valid_starts, args)}
                 artifacts.append_log(csv_path, row)
                 bar.set_postfix(nll=f"{row['policy_nll']:.2f}", **({"recon": f"{row['recon']:.1f}"} if "recon" in row else {}))
-            if (step + 1) % args.ckpt_every == 0 or stop:
+            if (step + 1) % args.ckpt_every == 0 or args.keep_every and (step + 1) % args.keep_every == 0 or stop:
                 save(step + 1)
             if stop:
                 raise TrainingError(f"interrupted ({stop[0]}): checkpoint {ckpt_path} at step {step + 1}; "

@@ -38,6 +38,7 @@ import contextlib
 import dataclasses
 import glob
 import importlib
+import json
 import multiprocessing as mp
 import os
 import sys
@@ -83,6 +84,11 @@ class Args(training.Args):
     """also write this many rollout videos (MP4) to results/videos"""
     results: str = "results"
     """results folder"""
+    at_step: cli.Natural = 0
+    """evaluate the checkpoint the run kept at this step (train with --keep-every) instead of its last; 0: the last"""
+    goal_source: str = "expert"
+    """a trial's goal: expert (the scripted expert's last frame from the trial's initial state) | generated (a
+    MimicGen attempt from that state, with the sources and options the generated dataset was made with)"""
 
 
 @dataclass
@@ -112,6 +118,7 @@ class Table:
 EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES
 SEED_TAG = 2026                                   # keeps evaluation draws apart from collection's
 MAX_DRAWS = 20                                    # an expert failing this often in a row: a broken expert
+GEN_DRAWS = 100                                   # generation fails more often (HammerCleanup: 3 in 4)
 
 
 def at_scale(scale, cls=Args, **changes):
@@ -120,9 +127,16 @@ def at_scale(scale, cls=Args, **changes):
 
 
 # ============================================================================ 1. Results store
+# Settings that came after records were committed: they join a record's key when set, so that the records made
+# without them keep their keys (and a rerun reuses them)
+LATER = {"at_step": 0, "goal_source": "expert"}
+
+
 def record_key(args, dataset, **extra):
-    """A cell's outcome-changing settings (05's configuration, rollouts, horizon, eta, latent, data) and hash."""
-    outcome = {**cli.outcome(args, ("seeds",)), **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
+    """A cell's outcome-changing settings (05's configuration, rollouts, horizon, eta, latent, data, a kept
+    checkpoint's step) and hash."""
+    outcome = {k: v for k, v in cli.outcome(args, ("seeds",)).items() if not (k in LATER and v == LATER[k])}
+    outcome = {**outcome, **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
     return outcome, cli.digest(outcome)
 
 
@@ -295,16 +309,17 @@ def initial_state(env, seed, i, draw=0):
     return env.reset()
 
 
-def trial_goal(env, task, seed, i, expert_env=None, goals=None):
+def trial_goal(env, task, seed, i, expert_env=None, goals=None, gen=None):
     """Trial (seed, i)'s goal and draw: the last stored frame of the expert's episode, recorded as a
     demo is (01's run_episode), the frame a training goal is (docs/evaluation.md). A failed expert
     run is replaced by the next draw (1, 2, ...); deterministic in (seed, i). With `expert_env` (the
     task without cameras) the expert runs unrendered and only its last stored state is rendered, in
     `env`: the same observation (a pure function of the state, tasks/base.py), a few times faster.
-    `goals` (trial_goals.Store) keeps each trial's draw, state and low-dim goal for the task's next cell."""
+    `goals` (trial_goals.Store) keeps each trial's draw, state and low-dim goal for the task's next cell.
+    gen: (sources, options): the goal from MimicGen's generation instead (generated_final)."""
     hit = goals.get(seed, i) if goals else None
     runner = expert_env or env
-    draw, state, last = hit or expert_final(runner, task, seed, i)
+    draw, state, last = hit or (generated_final(runner, task, seed, i, gen) if gen else expert_final(runner, task, seed, i))
     low = {k: v for k, v in last.items() if k not in data.IMAGE_KEYS}
     if goals and not hit:
         goals.put(seed, i, draw, state, low)
@@ -330,10 +345,45 @@ def expert_final(runner, task, seed, i):
                        f"check the task's expert with bench/expert_success.py.")
 
 
-def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None, goals=None):
+def generated_final(runner, task, seed, i, gen):
+    """(draw, last stored state, last stored observation) of the first successful MimicGen attempt from trial
+    (seed, i)'s initial state, draw 0, 1, ...: the goal drawn the way the training demos were made.
+    mimicgen.generate_episode seeds its scene as initial_state does, so each draw starts where its rollout
+    will; its other draws (segment offsets, source choice, noise) come from the same trial seed."""
+    sources, opts = gen
+    horizon, runner.horizon = runner.horizon, type(runner).horizon_default
+    try:
+        for draw in range(GEN_DRAWS):
+            ep = mimicgen.generate_episode(runner, task, sources, trial_seed(seed, i, draw),
+                                           images=runner.use_camera_obs, **opts)
+            if ep["success"]:
+                return draw, ep["states"][-1], {k: v[-1] for k, v in ep["obs"].items()}
+    finally:
+        runner.horizon = horizon
+    raise RuntimeError(f"MimicGen failed {GEN_DRAWS} draws in a row for trial ({seed}, {i}); check the task's "
+                       f"generation with `01_data.py generate`.")
+
+
+def generation_of(dataset, task):
+    """The sources file and options a generated dataset was made with (its data.attrs['mimicgen'] record;
+    the sources lie beside it, as `generate` puts them), checked by content."""
+    with data.open_dataset(dataset) as f:
+        made = f["data"].attrs.get("mimicgen")
+    if made is None:
+        raise UserError(f"--goal-source generated draws goals as {dataset}'s demos were generated, but that "
+                        f"file was not generated here; pass --goal-source expert or a generated --dataset.")
+    made = json.loads(made)
+    source = os.path.join(os.path.dirname(os.path.abspath(dataset)), made["source"])
+    if not os.path.exists(source) or artifacts.fingerprint(source) != made["source_fingerprint"]:
+        raise UserError(f"{source}, the sources {dataset} was generated from, is missing or has changed; "
+                        f"--goal-source generated needs them (or pass --goal-source expert).")
+    return source, {k: made[k] for k in ("noise", "interpolation_steps", "selection", "per_subtask")}
+
+
+def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None, goals=None, gen=None):
     """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (videos.py)."""
     # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
-    goal_obs, draw = trial_goal(env, task, seed, i, expert_env, goals)
+    goal_obs, draw = trial_goal(env, task, seed, i, expert_env, goals, gen)
     # restart from the same state and let the agent act
     obs = initial_state(env, seed, i, draw)
     torch.manual_seed(seed * 1_000_003 + i)                     # the GMM's mode draws
@@ -390,7 +440,7 @@ def _init_worker(*init):
                        f"{type(e).__name__}: {e}\n{''.join(traceback.format_exception(e))}")
 
 
-def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None):
+def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None, goal_source="expert"):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     import tasks
@@ -398,34 +448,45 @@ def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None
     module, _, name = (agent_cls or "06_eval:Agent").partition(":")       # 08's multi-task agent: its own
     agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task, dataset=dataset)
     image = agent.args.obs == "image"
-    _W.update(env=Env(use_camera_obs=image, horizon=horizon or None), task=task, agent=agent, eta=eta,
-              expert_env=Env(use_camera_obs=False) if image else None,   # image trials: the expert unrendered
-              pm=ProgressMap(agent) if agent.models["planner"] else None, goals=trial_goals.Store(task, goal_code()))
+    env, expert_env = Env(use_camera_obs=image, horizon=horizon or None), Env(use_camera_obs=False) if image else None
+    gen, made = None, None                               # image trials: the expert (or generator) unrendered
+    if goal_source == "generated":
+        source, opts = generation_of(agent.args.dataset, task)
+        gen, made = (mimicgen.load_sources(source, task, expert_env or env), opts), (artifacts.fingerprint(source), opts)
+    _W.update(env=env, task=task, agent=agent, eta=eta, expert_env=expert_env, gen=gen,
+              pm=ProgressMap(agent) if agent.models["planner"] else None, goals=trial_goals.Store(task, goal_code(made)))
 
 
-def goal_code():
-    """What a trial's goal depends on, hashed (trial_goals.py): a change to any of it is a new goal store."""
-    return trial_goals.code_digest([data.run_episode, data.Recorder, data.reset_to, trial_seed, initial_state,
-                                    trial_goal, expert_final], (SEED_TAG, MAX_DRAWS))
+def goal_code(generated=None):
+    """What a trial's goal depends on, hashed (trial_goals.py): a change to any of it is a new goal store.
+    generated: (sources' fingerprint, options) of --goal-source generated, whose goals are a store of their own."""
+    if generated is None:
+        return trial_goals.code_digest([data.run_episode, data.Recorder, data.reset_to, trial_seed, initial_state,
+                                        trial_goal, expert_final], (SEED_TAG, MAX_DRAWS))
+    return trial_goals.code_digest([data.Recorder, data.reset_to, trial_seed, initial_state, trial_goal, generated_final,
+                                    mimicgen], (SEED_TAG, GEN_DRAWS, "generated", generated))
 
 
 def _run(job):
     if "error" in _W:
         raise WorkerStartError(f"a rollout worker could not start: {_W['error']}")
     seed, i = job
-    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"], expert_env=_W["expert_env"], goals=_W["goals"])
+    r = rollout(_W["env"], _W["task"], _W["agent"], seed, i, _W["pm"], expert_env=_W["expert_env"], goals=_W["goals"],
+                gen=_W["gen"])
     r["fluctuations"] = fluctuations(r["progress"], _W["eta"]) if r["progress"] else 0
     return r
 
 
-def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode", agent_cls=None, dataset=None):
+def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mode", agent_cls=None, dataset=None,
+                 goal_source="expert"):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
     are the same single-thread ones whatever the count); results in job order, as they come.
     agent_cls: "module:Class" of the agent (default this file's Agent); dataset: the training data's path
-    as the command was given it (default the checkpoint's). A worker that cannot start fails the command."""
+    as the command was given it (default the checkpoint's). A worker that cannot start fails the command.
+    goal_source: expert | generated (Args.goal_source)."""
     ctx = mp.get_context("spawn")
     with ctx.Pool(max(1, workers), initializer=_init_worker,
-                  initargs=(ckpt, task, eta, horizon, act_latent == "sample", agent_cls, dataset)) as pool:
+                  initargs=(ckpt, task, eta, horizon, act_latent == "sample", agent_cls, dataset, goal_source)) as pool:
         yield from tqdm(pool.imap(_run, jobs), total=len(jobs), desc=desc, unit="rollout")
 
 
@@ -446,16 +507,24 @@ def evaluate(args):
     records. Names must be canonical (`training.resolve`); workers 0 means all cores."""
     if args.act_latent not in ("mode", "sample"):
         raise UserError(f"unknown --act-latent {args.act_latent!r}; choose mode or sample.")
+    if args.goal_source not in ("expert", "generated"):
+        raise UserError(f"unknown --goal-source {args.goal_source!r}; choose expert or generated.")
     args = resolve_counts(args)
     check_results(args.results)
     targs = train_args(args)
-    ckpt = os.path.join(targs.run, "checkpoint.pt")
+    ckpt = training.kept_path(targs.run, args.at_step) if args.at_step else os.path.join(targs.run, "checkpoint.pt")
+    if args.at_step and (args.at_step > args.steps or not targs.keep_every or args.at_step % targs.keep_every):
+        raise UserError(f"--at-step {args.at_step} is not a step this run keeps; train with --keep-every K "
+                        f"(K dividing {args.at_step}) and --steps >= {args.at_step}.")
     training.prepare(targs) if not os.path.exists(targs.dataset) else None     # the records need its hash
     outcome, key = record_key(args, targs.dataset)
     scale = args.scale + ("-sample" if args.act_latent == "sample" else "")   # sampled latents: a row of their own
     paths = [cell_path(args.results, args.task, args.obs, args.policy, scale, key, seed) for seed in range(args.seeds)]
     if not all(os.path.exists(p) for p in paths):
         training.train(targs)              # a no-op when the checkpoint is complete
+        if not os.path.exists(ckpt):       # a run trained before --keep-every kept nothing along the way
+            raise UserError(f"{targs.run} kept no checkpoint at step {args.at_step} (it was trained without "
+                            f"--keep-every); pass another --run to train one that keeps them.")
     records = run_seeds(args, ckpt, args.task, paths, {"key": key, "outcome": outcome, "scale": scale,
                                                         "data": mimicgen.kind(targs.dataset)}, dataset=targs.dataset)
     mean, std, _ = summarise(records)
@@ -483,7 +552,7 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None, dataset=None):
             outs, t0 = [], time.time()
             for o in run_rollouts(ckpt, task, [(seed, i) for seed in todo for i in range(args.rollouts)],
                                   args.workers, args.eta, f"{args.policy} {task} seeds {todo}", args.horizon,
-                                  args.act_latent, agent_cls, dataset):
+                                  args.act_latent, agent_cls, dataset, getattr(args, "goal_source", "expert")):
                 outs.append(o)
                 if len(outs) % args.rollouts == 0:
                     seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]

@@ -236,6 +236,12 @@ def torch_save(path, obj):
     os.replace(path + ".partial", path)
 
 
+def copy_file(src, dst):
+    """Copy a file atomically (a crash leaves no half copy at dst)."""
+    shutil.copyfile(src, dst + ".partial")
+    os.replace(dst + ".partial", dst)
+
+
 def write_text(path, text):
     """Write a text file atomically (a crash leaves the old file or none)."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

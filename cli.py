@@ -84,7 +84,8 @@ def outcome(args, drop=()):
     names: everything but paths, resumption, logging, workers, device and testing aids, and
     the demos to make and how (the dataset's content hash, kept beside, stands for the data),
     and, for a state run, the image settings."""
-    skip = {"dataset", "demos", "demos_from", "run", "resume", "ckpt_every", "log_every", "workers", "device", "kill_at",
+    skip = {"dataset", "demos", "demos_from", "run", "resume", "ckpt_every", "keep_every", "log_every", "workers",
+            "device", "kill_at",
             "results", "video", "overwrite", "data_dir", *drop}
     if getattr(args, "obs", None) == "state":
         skip.add("image_encoder")      # how frames are encoded is no part of a state run (05's --image-encoder)

@@ -1,0 +1,132 @@
+"""The diagnosis arms' settings (docs/diagnosis.md): checkpoints kept along a run and evaluated by step,
+the BC-RNN baseline without a goal, and each setting's place in a record's key."""
+import dataclasses
+import glob
+import importlib
+import os
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+data = importlib.import_module("01_data")
+subgoals = importlib.import_module("02_subgoals")
+training = importlib.import_module("05_train")
+evaluation = importlib.import_module("06_eval")
+
+
+@pytest.fixture
+def coffee(coffee_file, tmp_path):
+    return shutil.copy(coffee_file[0], str(tmp_path / "coffee.hdf5"))
+
+
+def weights(path):
+    ck = torch.load(path, weights_only=True)
+    return ck["step"], {f"{m}.{k}": v for m, sd in ck["models"].items() for k, v in sd.items()}
+
+
+def test_kept_checkpoints_are_the_runs_own_and_change_nothing(coffee, tmp_path):
+    common = dict(task="coffee", policy="time-1", dataset=coffee, steps=6, ckpt_every=4)
+    plain = training.train(training.at_scale("course", run=str(tmp_path / "plain"), **common))
+    kept = training.train(training.at_scale("course", run=str(tmp_path / "kept"), keep_every=3, **common))
+    assert sorted(f for f in os.listdir(tmp_path / "kept") if f.startswith("checkpoint_")) == \
+        ["checkpoint_3.pt", "checkpoint_6.pt"]
+    (s0, a), (s1, b), (s2, c) = (weights(p) for p in (plain, kept, training.kept_path(str(tmp_path / "kept"), 6)))
+    assert s0 == s1 == s2 == 6 and all(torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]) for k in a)
+    s3, d = weights(training.kept_path(str(tmp_path / "kept"), 3))
+    assert s3 == 3 and any(not torch.equal(a[k], d[k]) for k in a)       # step 3's weights, not the last
+    # the same run folder whether it keeps or not: keeping is no part of a run's identity
+    assert training.with_paths(training.at_scale("course", keep_every=3, **common)).run == \
+        training.with_paths(training.at_scale("course", **common)).run
+
+
+def test_at_step_joins_the_key_only_when_set_and_is_refused_where_nothing_is_kept(coffee, tmp_path):
+    args = evaluation.at_scale("course", task="coffee", policy="goal", dataset=coffee, results=str(tmp_path / "r"))
+    outcome, key = evaluation.record_key(args, coffee)
+    assert "at_step" not in outcome                                     # the committed records keep their keys
+    import cli, artifacts
+    before = {k: v for k, v in cli.outcome(args, ("seeds", "at_step")).items()}
+    assert key == cli.digest({**before, "dataset_fingerprint": artifacts.fingerprint(coffee)})
+    at, key_at = evaluation.record_key(dataclasses.replace(args, at_step=2000), coffee)
+    assert at["at_step"] == 2000 and key_at != key
+    # the horizon, the training seed, steps and demos' data are keyed too (the other arms' settings)
+    for change in ({"horizon": 1000}, {"seed": 1}, {"steps": 20000}):
+        assert evaluation.record_key(dataclasses.replace(args, **change), coffee)[1] != key, change
+    for bad in (dict(at_step=3, steps=6), dict(at_step=4, steps=6, keep_every=3), dict(at_step=9, steps=6, keep_every=3)):
+        with pytest.raises(data.UserError, match="is not a step this run keeps"):
+            evaluation.evaluate(dataclasses.replace(args, run=str(tmp_path / "run"), **bad))
+
+
+@pytest.mark.slow
+def test_at_step_evaluates_the_kept_checkpoint(coffee, tmp_path, monkeypatch):
+    args = evaluation.at_scale("course", task="coffee", policy="goal", dataset=coffee, run=str(tmp_path / "run"),
+                               steps=6, keep_every=3, at_step=3, seeds=1, rollouts=1, horizon=3, workers=1,
+                               results=str(tmp_path / "r"))
+    seen = []
+    real = evaluation.run_rollouts
+    monkeypatch.setattr(evaluation, "run_rollouts", lambda ckpt, *a, **k: seen.append(ckpt) or real(ckpt, *a, **k))
+    (rec,) = evaluation.evaluate(args)
+    assert seen == [training.kept_path(str(tmp_path / "run"), 3)] and rec["checkpoint"] == seen[0]
+    assert rec["outcome"]["at_step"] == 3 and rec["args"]["at_step"] == 3
+
+
+def test_bc_rnn_reads_no_goal(coffee, tmp_path):
+    assert subgoals.parts("bc-rnn") == [] and subgoals.canonical("BC-RNN") == "bc-rnn"
+    assert "bc-rnn" not in subgoals.POLICIES                             # not a Table I column
+    ckpt = training.train(training.at_scale("course", task="coffee", policy="bc-rnn", dataset=coffee,
+                                            run=str(tmp_path / "bc"), steps=3))
+    agent = evaluation.Agent(ckpt)
+    obs_dim = agent.models["policy"].rnn.input_size
+    goal_run = training.train(training.at_scale("course", task="coffee", policy="goal", dataset=coffee,
+                                                run=str(tmp_path / "goal"), steps=3))
+    assert obs_dim == evaluation.Agent(goal_run).models["policy"].rnn.input_size // 2   # goal's: [obs, goal]
+    with data.open_dataset(coffee) as f:
+        obs = [{k: f["data/demo_0/obs"][k][t] for k in f["data/demo_0/obs"]} for t in range(4)]
+        goals = [{k: f[f"data/demo_{n}/obs"][k][-1] for k in f[f"data/demo_{n}/obs"]} for n in (0, 1)]
+
+    def acts(agent, g):
+        agent.reset(g)
+        torch.manual_seed(0)
+        return np.stack([agent.act(o) for o in obs])
+    np.testing.assert_array_equal(acts(agent, goals[0]), acts(agent, goals[1]))        # two goals, one behaviour
+    goal_agent = evaluation.Agent(goal_run)
+    assert not np.array_equal(acts(goal_agent, goals[0]), acts(goal_agent, goals[1]))  # where the goal policy's differ
+
+
+@pytest.fixture(scope="module")
+def generated_run(coffee_file, tmp_path_factory):
+    """Two Coffee demos generated from the two scripted ones (the sources beside them), and a goal run on them."""
+    mimicgen = importlib.import_module("mimicgen")
+    folder = tmp_path_factory.mktemp("gen")
+    source = shutil.copy(coffee_file[0], str(folder / "coffee_source.hdf5"))
+    path = str(folder / "coffee_generated.hdf5")
+    mimicgen.generate(mimicgen.Args(task="coffee", source=source, n=2, out=path, valid_frac=0.5))
+    run = str(folder / "run")
+    return path, training.train(training.at_scale("course", task="coffee", policy="goal", dataset=path, run=run, steps=2))
+
+
+@pytest.mark.slow
+def test_a_generated_goal_is_the_same_with_one_or_two_workers(generated_run, coffee_file, tmp_path, monkeypatch):
+    path, ckpt = generated_run
+    source, opts = evaluation.generation_of(path, "coffee")
+    assert os.path.basename(source) == "coffee_source.hdf5" and opts["noise"] == 0.05
+    with pytest.raises(data.UserError, match="was not generated here"):
+        evaluation.generation_of(coffee_file[0], "coffee")
+    jobs, runs = [(0, 0), (1, 0)], {}
+    for kind, w in (("generated", 1), ("generated", 2), ("expert", 1)):
+        monkeypatch.setenv("PDS_GOALS", str(tmp_path / f"{kind}{w}"))         # no goal shared between the runs
+        runs[kind, w] = list(evaluation.run_rollouts(ckpt, "coffee", jobs, w, 0.1, kind, horizon=3,
+                                                     dataset=path, goal_source=kind))
+    assert runs["generated", 1] == runs["generated", 2]
+    stored = {k: sorted(glob.glob(str(tmp_path / f"{k[0]}{k[1]}" / "coffee" / "*" / "*.npz"))) for k in runs}
+    assert [os.path.basename(p) for p in stored["generated", 1]] == ["seed0_trial0.npz", "seed1_trial0.npz"]
+    goal = lambda p: np.load(p)["state"]
+    for a, b in zip(stored["generated", 1], stored["generated", 2]):
+        np.testing.assert_array_equal(goal(a), goal(b))                          # bit for bit
+    assert stored["generated", 1][0].split(os.sep)[-2] != stored["expert", 1][0].split(os.sep)[-2]   # its own store
+    assert not np.array_equal(goal(stored["generated", 1][0]), goal(stored["expert", 1][0]))   # another goal
+    # the key: the goal source joins it when set
+    args = evaluation.at_scale("course", task="coffee", policy="goal", dataset=path)
+    assert "goal_source" not in evaluation.record_key(args, path)[0]
+    assert evaluation.record_key(dataclasses.replace(args, goal_source="generated"), path)[0]["goal_source"] == "generated"
