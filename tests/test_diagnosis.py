@@ -130,3 +130,34 @@ def test_a_generated_goal_is_the_same_with_one_or_two_workers(generated_run, cof
     args = evaluation.at_scale("course", task="coffee", policy="goal", dataset=path)
     assert "goal_source" not in evaluation.record_key(args, path)[0]
     assert evaluation.record_key(dataclasses.replace(args, goal_source="generated"), path)[0]["goal_source"] == "generated"
+
+
+def test_the_diagnosis_tables_count_by_hand(tmp_path):
+    """Two horizons of goal, 3 seeds x 4 rollouts each, written by hand; every number recounted here."""
+    import artifacts
+    diagnosis = importlib.import_module("diagnosis")
+    wins = {0: [[1, 0, 0, 0], [1, 1, 0, 0], [0, 0, 0, 0]], 1000: [[1, 1, 0, 0], [1, 1, 1, 0], [1, 0, 0, 0]]}
+    for horizon, per_seed in wins.items():
+        cap = horizon or 500
+        for seed, succ in enumerate(per_seed):
+            # failures: the first ran out of time at plan step 2, any other stopped early (steps < horizon)
+            rolls = [{"success": s, "steps": 300 if s else (cap if j == 2 else 120), "draw": 0, "fluctuations": 0,
+                      "reached": 4 if s else 2} for j, s in enumerate(succ)]
+            outcome = {"task": "hammer_cleanup", "horizon": horizon, "steps": 5000, "seed": 0}
+            artifacts.write_json(evaluation.cell_path(str(tmp_path), "hammer_cleanup", "state", "goal", "course",
+                                                      f"h{horizon}", seed),
+                                 {"task": "hammer_cleanup", "obs": "state", "policy": "goal", "scale": "course",
+                                  "seed": seed, "outcome": outcome, "rollouts": rolls,
+                                  "args": {"task": "hammer_cleanup", "policy": "goal", "scale": "course",
+                                           "demos": 100, "steps": 5000, "horizon": horizon}})
+    (k500, s500), (k1000, s1000) = diagnosis.arm_rows(evaluation.load_cells(str(tmp_path)), ("horizon",)).items()
+    assert k500 == ("goal", 500) and k1000 == ("goal", 1000)
+    rates = np.array([0.25, 0.5, 0.0])
+    assert s500["mean"] == pytest.approx(rates.mean()) and s500["std"] == pytest.approx(rates.std())
+    assert s500["binomial"] == pytest.approx(np.sqrt(0.25 * 0.75 / 12)) and s500["n"] == 12
+    timeouts = sum(1 for succ in wins[0] for j, s in enumerate(succ) if not s and j == 2)        # one per seed
+    assert s500["failures"] == 9 and s500["timeouts"] == timeouts == 3 and s500["timeouts_by_step"] == {2: 3}
+    assert s1000["mean"] == pytest.approx(np.mean([0.5, 0.75, 0.25])) and s1000["timeouts"] == 2
+    text = diagnosis.report(diagnosis.Args(results=str(tmp_path), out=str(tmp_path / "out")))
+    assert "| goal | 500 | 0.25 ± 0.20 (3) | 0.12 | 3/9 | 2: 3 |" in text
+    assert os.path.exists(tmp_path / "out" / "horizon.png")
