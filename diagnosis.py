@@ -17,9 +17,10 @@ baseline's row is in every table.
 Each row: success mean ± std over evaluation seeds, the binomial standard error over all its rollouts,
 and the timeouts: the failures that ran the whole horizon, and how far along the plan they had got.
 
-Imports artifacts.py, cli.py, tasks/, 05_train.py and 06_eval.py.
+Imports artifacts.py, cli.py, tasks/, trial_goals.py, 05_train.py and 06_eval.py.
 """
 import collections
+import glob
 import importlib
 import os
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ import numpy as np
 import artifacts
 import cli
 import tasks
+import trial_goals
 
 training = importlib.import_module("05_train")
 evaluation = importlib.import_module("06_eval")
@@ -47,11 +49,23 @@ ARMS = {"1. horizon": (("horizon",), MAIN), "2. data origin": (("data",), MAIN),
 
 @dataclass
 class Args:
-    """`diagnosis.py`: the diagnosis arms' tables (Markdown) and plots from the stored records."""
+    """`report` (the default): the diagnosis arms' tables (Markdown) and plots from the stored records."""
     results: str = "results/diagnosis"
     """the diagnosis records' folder (its cells/)"""
     out: str = "results/diagnosis"
     """where diagnosis.md and the plots go"""
+
+
+@dataclass
+class GoalGap:
+    """`goal-gap`: arm 3's measure, the distance from each trial goal to the nearest training goal, beside the
+    held-out demos' (normalised low-dim observations); written to <out>/goal_gap.json."""
+    dataset: str = "data/hammer_cleanup.hdf5"
+    """the training data"""
+    goals: str = ""
+    """a folder of stored trial goals (default: the expert's goal store of the task, trial_goals.py)"""
+    out: str = "results/diagnosis"
+    """where goal_gap.json goes"""
 
 
 def settings(rec):
@@ -118,6 +132,27 @@ def curve(rows, x, path, title):
     return path
 
 
+def goal_gap(dataset, goal_dir, keys=None):
+    """Arm 3's first measure: how far the trial goals lie from the training goals. Each goal is a demo's (or a
+    trial's) last low-dim observation, normalised by the training split's statistics (05's); the distance from
+    a goal to the training goals is to the nearest of them. Returns {"test": distances of the stored trial
+    goals (trial_goals.Store's files under goal_dir), "held_out": those of the valid split's goals}."""
+    data = evaluation.data
+    keys = keys or data.LOW_DIM_KEYS
+    train, valid = (data.load_demos(dataset, keys, split) for split in ("train", "valid"))
+    stats = data.normalization_stats(train, keys)
+    flat = lambda obs: np.concatenate([(np.asarray(obs[k], np.float64).ravel() - stats[k]["mean"]) / stats[k]["std"]
+                                       for k in keys])
+    goals = np.stack([flat({k: d["obs"][k][-1] for k in keys}) for d in train.values()])
+    nearest = lambda g: float(np.linalg.norm(goals - g, axis=1).min())
+    stored = sorted(glob.glob(os.path.join(goal_dir, "*.npz")))
+    test = []
+    for p in stored:
+        with np.load(p) as z:
+            test.append(nearest(flat({k: z[f"obs/{k}"] for k in keys})))
+    return {"test": test, "held_out": [nearest(flat({k: d["obs"][k][-1] for k in keys})) for d in valid.values()]}
+
+
 def report(args):
     records = evaluation.load_cells(args.results)
     if not records:
@@ -137,5 +172,28 @@ def report(args):
     return text
 
 
+def summary(x):
+    x = np.asarray(x)
+    return {"n": int(len(x)), "mean": float(x.mean()), "median": float(np.median(x)), "p90": float(np.quantile(x, 0.9))}
+
+
+def write_goal_gap(args):
+    goals = args.goals or trial_goals.Store(TASK, evaluation.goal_code()).dir
+    if not os.path.isdir(goals) or not glob.glob(os.path.join(goals, "*.npz")):
+        raise evaluation.UserError(f"no stored trial goals in {goals}; evaluate a {TASK} cell first (06_eval.py stores them).")
+    gap = goal_gap(args.dataset, goals)
+    rec = {"dataset": args.dataset, "dataset_fingerprint": artifacts.fingerprint(args.dataset), "goals": goals,
+           "test": summary(gap["test"]), "held_out": summary(gap["held_out"]), "distances": gap}
+    artifacts.write_json(os.path.join(args.out, "goal_gap.json"), rec)
+    print(f"nearest training goal (normalised obs): trial goals {rec['test']['mean']:.2f} mean, "
+          f"{rec['test']['median']:.2f} median (n={rec['test']['n']}); held-out demos' goals "
+          f"{rec['held_out']['mean']:.2f} mean, {rec['held_out']['median']:.2f} median (n={rec['held_out']['n']})")
+    return rec
+
+
+def main(args):
+    return write_goal_gap(args) if isinstance(args, GoalGap) else report(args)
+
+
 if __name__ == "__main__":
-    cli.run(report, Args)
+    cli.run(main, {"report": Args, "goal-gap": GoalGap}, default="report")

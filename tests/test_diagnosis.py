@@ -161,3 +161,29 @@ def test_the_diagnosis_tables_count_by_hand(tmp_path):
     text = diagnosis.report(diagnosis.Args(results=str(tmp_path), out=str(tmp_path / "out")))
     assert "| goal | 500 | 0.25 ± 0.20 (3) | 0.12 | 3/9 | 2: 3 |" in text
     assert os.path.exists(tmp_path / "out" / "horizon.png")
+
+
+def test_goal_gap_by_hand(tmp_path):
+    """A trial goal equal to a training goal is at 0; one moved by d in a normalised unit is at d."""
+    import trial_goals
+    from test_subgoals import tiny_dataset
+    diagnosis = importlib.import_module("diagnosis")
+    path = tiny_dataset(data, str(tmp_path / "t.hdf5"), n=10)
+    keys = ["robot0_eef_pos", "object"]
+    train, valid = data.load_demos(path, keys, "train"), data.load_demos(path, keys, "valid")
+    assert len(valid) == 1
+    stats = data.normalization_stats(train, keys)
+    first = next(iter(train.values()))
+    goal = {k: first["obs"][k][-1] for k in keys}
+    moved = {**goal, "object": goal["object"] + np.array([3.0, 0.0]) * stats["object"]["std"]}
+    store = trial_goals.Store("toy", "code", root=str(tmp_path / "goals"))
+    store.put(0, 0, 0, np.zeros(3), goal)
+    store.put(0, 1, 0, np.zeros(3), moved)
+    gap = diagnosis.goal_gap(path, store.dir, keys)
+    assert gap["test"][0] == 0
+    norm = lambda o: np.concatenate([(o[k] - stats[k]["mean"]) / stats[k]["std"] for k in keys])
+    others = [norm({k: d["obs"][k][-1] for k in keys}) for d in train.values()]
+    assert gap["test"][1] == pytest.approx(min(np.linalg.norm(o - norm(moved)) for o in others))
+    assert gap["test"][1] <= 3.0 + 1e-9
+    (v,) = valid.values()
+    assert gap["held_out"] == [pytest.approx(min(np.linalg.norm(o - norm({k: v["obs"][k][-1] for k in keys})) for o in others))]
