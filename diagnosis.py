@@ -164,12 +164,54 @@ def report(args):
         if not rows:
             continue
         parts.append(markdown(name, varied, rows))
+        known = artifacts.read(os.path.join(args.results, "lengths.json"), artifacts.read_json, "lengths record")
+        if "data" in varied and known:
+            parts.append(lengths_table({p: k for p, k in known.items() if any(p in key for key in rows)}))
         if name == "1. horizon":
             plots.append(curve(rows, 1, os.path.join(args.out, "horizon.png"), "HammerCleanup: success against horizon"))
     text = "\n\n".join(parts) + "\n"
     artifacts.write_text(os.path.join(args.out, "diagnosis.md"), text)
     print(text + "".join(f"\nplot: {p}" for p in plots))
     return text
+
+
+@dataclass
+class Lengths:
+    """`lengths`: a training file's successful demo lengths (mean, std, fraction of the horizon), recorded in
+    <out>/lengths.json beside those of the other files (arms 2 and 4 print them beside their successes)."""
+    dataset: str = "data/hammer_cleanup.hdf5"
+    """the file to measure"""
+    out: str = "results/diagnosis"
+    """where lengths.json goes"""
+
+
+def demo_lengths(path):
+    """The lengths of a file's demos that the training reads (train and valid splits), and how it was made."""
+    data = evaluation.data
+    with data.open_dataset(path) as f:
+        m = data.masks(f)
+        names = [n for k, v in m.items() if k != "failed" for n in v]
+        lengths = np.array([f["data"][n]["actions"].shape[0] for n in names])
+        env = data.env_args(f)
+    Env, _ = tasks.get(tasks.resolve(env.get("task") or env["env_name"]))
+    return {"demos": int(len(lengths)), "mean": float(lengths.mean()), "std": float(lengths.std()),
+            "fraction_of_horizon": float(lengths.mean() / Env.horizon_default), "kind": evaluation.mimicgen.kind(path)}
+
+
+def write_lengths(args):
+    path = os.path.join(args.out, "lengths.json")
+    known = artifacts.read(path, artifacts.read_json, "lengths record") or {}
+    known[args.dataset] = {**demo_lengths(args.dataset), "fingerprint": artifacts.fingerprint(args.dataset)}
+    artifacts.write_json(path, known)
+    print(f"{args.dataset}: {known[args.dataset]}")
+    return known
+
+
+def lengths_table(known):
+    lines = ["| data | made | demos | length mean ± std | fraction of the horizon |", "|---|---|---|---|---|"]
+    for path, k in sorted(known.items()):
+        lines.append(f"| {path} | {k['kind']} | {k['demos']} | {k['mean']:.0f} ± {k['std']:.0f} | {k['fraction_of_horizon']:.2f} |")
+    return "\n".join(lines)
 
 
 def summary(x):
@@ -192,8 +234,8 @@ def write_goal_gap(args):
 
 
 def main(args):
-    return write_goal_gap(args) if isinstance(args, GoalGap) else report(args)
+    return {GoalGap: write_goal_gap, Lengths: write_lengths}.get(type(args), report)(args)
 
 
 if __name__ == "__main__":
-    cli.run(main, {"report": Args, "goal-gap": GoalGap}, default="report")
+    cli.run(main, {"report": Args, "goal-gap": GoalGap, "lengths": Lengths}, default="report")

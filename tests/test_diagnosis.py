@@ -187,3 +187,14 @@ def test_goal_gap_by_hand(tmp_path):
     assert gap["test"][1] <= 3.0 + 1e-9
     (v,) = valid.values()
     assert gap["held_out"] == [pytest.approx(min(np.linalg.norm(o - norm({k: v["obs"][k][-1] for k in keys})) for o in others))]
+
+
+def test_demo_lengths_are_the_files_own(coffee_file, tmp_path):
+    diagnosis = importlib.import_module("diagnosis")
+    path, eps = coffee_file
+    T = np.array([len(e["actions"]) for e in eps])
+    known = diagnosis.write_lengths(diagnosis.Lengths(dataset=path, out=str(tmp_path)))
+    got = known[path]
+    assert got["demos"] == 2 and got["mean"] == pytest.approx(T.mean()) and got["std"] == pytest.approx(T.std())
+    assert got["fraction_of_horizon"] == pytest.approx(T.mean() / 400) and got["kind"] == "scripted"
+    assert f"| {path} | scripted | 2 | {T.mean():.0f} ± {T.std():.0f} | {T.mean() / 400:.2f} |" in diagnosis.lengths_table(known)
