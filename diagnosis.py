@@ -75,10 +75,11 @@ def settings(rec):
     data = training.with_paths(cli.from_dict(training.Args, a)).dataset      # the default path where none was given
     return {"horizon": o.get("horizon") or Env.horizon_default, "data": data,
             "demos": a.get("demos", BASELINE["demos"]), "steps": o.get("steps"), "seed": o.get("seed"),
-            "at_step": o.get("at_step", 0), "goal_source": o.get("goal_source", "expert")}
+            "at_step": o.get("at_step", 0), "goal_source": o.get("goal_source", "expert"),
+            "version": o.get("dataset_fingerprint", "")[:6]}
 
 
-def in_arm(s, varied):
+def in_arm(s, varied):   # every setting but the arm's own (and the data's version) at the baseline
     return all(s[k] == v for k, v in BASELINE.items() if k not in varied)
 
 
@@ -102,14 +103,16 @@ def arm_rows(records, varied, policies=MAIN):
     for rec in records:
         s = settings(rec)
         if rec["task"] == TASK and rec["obs"] == "state" and rec["policy"] in policies and in_arm(s, varied):
-            groups.setdefault((rec["policy"], *(s[k] for k in varied)), []).append(rec)
+            # the data's content hash last: a file remade on another machine type is another row (other bytes)
+            groups.setdefault((rec["policy"], *(s[k] for k in varied), s["version"]), []).append(rec)
     order = lambda kv: tuple((isinstance(v, str), v) for v in kv[0])          # by policy, then numbers as numbers
     return {k: row_stats(v) for k, v in sorted(groups.items(), key=order)}
 
 
 def markdown(name, varied, rows):
-    head = f"| policy | {' | '.join(varied)} | success (seeds) | binomial | timeouts / failures | timeouts by plan step |"
-    lines = [f"### {name}", "", head, "|" + "---|" * (len(varied) + 5)]
+    head = (f"| policy | {' | '.join(varied)} | data version | success (seeds) | binomial | timeouts / failures | "
+            f"timeouts by plan step |")
+    lines = [f"### {name}", "", head, "|" + "---|" * (len(varied) + 6)]
     for key, st in rows.items():
         by = ", ".join(f"{k}: {v}" for k, v in st["timeouts_by_step"].items()) or "-"
         lines.append(f"| {key[0]} | {' | '.join(str(v) for v in key[1:])} | {st['mean']:.2f} ± {st['std']:.2f} "
@@ -121,9 +124,10 @@ def curve(rows, x, path, title):
     """Success against one numeric setting (x: its index in the row key), a line per policy."""
     plt = artifacts.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for policy in sorted({k[0] for k in rows}):
-        pts = sorted((k[x], st["mean"], st["std"]) for k, st in rows.items() if k[0] == policy)
-        ax.errorbar([p[0] for p in pts], [p[1] for p in pts], [p[2] for p in pts], marker="o", capsize=3, label=policy)
+    for policy, version in sorted({(k[0], k[-1]) for k in rows}):
+        pts = sorted((k[x], st["mean"], st["std"]) for k, st in rows.items() if (k[0], k[-1]) == (policy, version))
+        ax.errorbar([p[0] for p in pts], [p[1] for p in pts], [p[2] for p in pts], marker="o", capsize=3,
+                    label=f"{policy} [{version}]")
     ax.set(ylim=(0, 1), ylabel="success", title=title)
     ax.legend()
     fig.tight_layout()

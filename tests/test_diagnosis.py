@@ -143,7 +143,8 @@ def test_the_diagnosis_tables_count_by_hand(tmp_path):
             # failures: the first ran out of time at plan step 2, any other stopped early (steps < horizon)
             rolls = [{"success": s, "steps": 300 if s else (cap if j == 2 else 120), "draw": 0, "fluctuations": 0,
                       "reached": 4 if s else 2} for j, s in enumerate(succ)]
-            outcome = {"task": "hammer_cleanup", "horizon": horizon, "steps": 5000, "seed": 0}
+            outcome = {"task": "hammer_cleanup", "horizon": horizon, "steps": 5000, "seed": 0,
+                       "dataset_fingerprint": "abcdef0123"}
             artifacts.write_json(evaluation.cell_path(str(tmp_path), "hammer_cleanup", "state", "goal", "course",
                                                       f"h{horizon}", seed),
                                  {"task": "hammer_cleanup", "obs": "state", "policy": "goal", "scale": "course",
@@ -151,7 +152,7 @@ def test_the_diagnosis_tables_count_by_hand(tmp_path):
                                   "args": {"task": "hammer_cleanup", "policy": "goal", "scale": "course",
                                            "demos": 100, "steps": 5000, "horizon": horizon}})
     (k500, s500), (k1000, s1000) = diagnosis.arm_rows(evaluation.load_cells(str(tmp_path)), ("horizon",)).items()
-    assert k500 == ("goal", 500) and k1000 == ("goal", 1000)
+    assert k500 == ("goal", 500, "abcdef") and k1000 == ("goal", 1000, "abcdef")     # the data's version last
     rates = np.array([0.25, 0.5, 0.0])
     assert s500["mean"] == pytest.approx(rates.mean()) and s500["std"] == pytest.approx(rates.std())
     assert s500["binomial"] == pytest.approx(np.sqrt(0.25 * 0.75 / 12)) and s500["n"] == 12
@@ -159,7 +160,7 @@ def test_the_diagnosis_tables_count_by_hand(tmp_path):
     assert s500["failures"] == 9 and s500["timeouts"] == timeouts == 3 and s500["timeouts_by_step"] == {2: 3}
     assert s1000["mean"] == pytest.approx(np.mean([0.5, 0.75, 0.25])) and s1000["timeouts"] == 2
     text = diagnosis.report(diagnosis.Args(results=str(tmp_path), out=str(tmp_path / "out")))
-    assert "| goal | 500 | 0.25 ± 0.20 (3) | 0.12 | 3/9 | 2: 3 |" in text
+    assert "| goal | 500 | abcdef | 0.25 ± 0.20 (3) | 0.12 | 3/9 | 2: 3 |" in text
     assert os.path.exists(tmp_path / "out" / "horizon.png")
 
 
