@@ -46,7 +46,7 @@ def test_at_step_joins_the_key_only_when_set_and_is_refused_where_nothing_is_kep
     outcome, key = evaluation.record_key(args, coffee)
     assert "at_step" not in outcome                                     # the committed records keep their keys
     import cli, artifacts
-    before = {k: v for k, v in cli.outcome(args, ("seeds", "at_step")).items()}
+    before = cli.outcome(args, ("seeds", *evaluation.LATER))           # the key as it was before them
     assert key == cli.digest({**before, "dataset_fingerprint": artifacts.fingerprint(coffee)})
     at, key_at = evaluation.record_key(dataclasses.replace(args, at_step=2000), coffee)
     assert at["at_step"] == 2000 and key_at != key
