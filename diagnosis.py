@@ -1,7 +1,7 @@
 """The HammerCleanup diagnosis (docs/diagnosis.md): why Table I's rows sit below the paper's, in arms that
 each change one thing against the course protocol. `python diagnosis.py` reads the records under
-results/diagnosis/cells (06_eval.py writes them; lanes/*.sh run the arms) and writes one Markdown table per
-arm and the plots where a curve says more.
+results/diagnosis/cells (06_eval.py writes them; lanes/*.sh run the arms) and puts one Markdown table per
+arm into docs/diagnosis.md, and the plots where a curve says more beside it.
 
 A record's arm is read from its settings, never from its file name:
 - horizon: the rollout horizon (0 in a record means the task's, 500 here);
@@ -17,7 +17,7 @@ baseline's row is in every table.
 Each row: success mean ± std over evaluation seeds, the binomial standard error over all its rollouts,
 and the timeouts: the failures that ran the whole horizon, and how far along the plan they had got.
 
-Imports artifacts.py, cli.py, tasks/, trial_goals.py, 05_train.py and 06_eval.py.
+Imports artifacts.py, cli.py, table1.py (into_markdown), tasks/, trial_goals.py, 05_train.py and 06_eval.py.
 """
 import collections
 import glob
@@ -29,6 +29,7 @@ import numpy as np
 
 import artifacts
 import cli
+import table1
 import tasks
 import trial_goals
 
@@ -52,8 +53,10 @@ class Args:
     """`report` (the default): the diagnosis arms' tables (Markdown) and plots from the stored records."""
     results: str = "results/diagnosis"
     """the diagnosis records' folder (its cells/)"""
-    out: str = "results/diagnosis"
-    """where diagnosis.md and the plots go"""
+    out: str = "docs"
+    """where the plots go (diagnosis_<arm>.png)"""
+    doc: str = "docs/diagnosis.md"
+    """put the tables into this Markdown file, between `<!-- diagnosis -->` and `<!-- /diagnosis -->` ("": print only)"""
 
 
 @dataclass
@@ -120,7 +123,7 @@ def markdown(name, varied, rows):
     return "\n".join(lines)
 
 
-def curve(rows, x, path, title):
+def curve(rows, x, path, title, xlabel="horizon (steps)"):
     """Success against one numeric setting (x: its index in the row key), a line per policy."""
     plt = artifacts.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
@@ -128,7 +131,7 @@ def curve(rows, x, path, title):
         pts = sorted((k[x], st["mean"], st["std"]) for k, st in rows.items() if (k[0], k[-1]) == (policy, version))
         ax.errorbar([p[0] for p in pts], [p[1] for p in pts], [p[2] for p in pts], marker="o", capsize=3,
                     label=f"{policy} [{version}]")
-    ax.set(ylim=(0, 1), ylabel="success", title=title)
+    ax.set(ylim=(0, 1), xlabel=xlabel, ylabel="success", title=title)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -172,9 +175,11 @@ def report(args):
         if "data" in varied and known:
             parts.append(lengths_table({p: k for p, k in known.items() if any(p in key for key in rows)}))
         if name == "1. horizon":
-            plots.append(curve(rows, 1, os.path.join(args.out, "horizon.png"), "HammerCleanup: success against horizon"))
-    text = "\n\n".join(parts) + "\n"
-    artifacts.write_text(os.path.join(args.out, "diagnosis.md"), text)
+            plots.append(curve(rows, 1, os.path.join(args.out, "diagnosis_horizon.png"),
+                               "HammerCleanup: success against horizon"))
+    text = "\n\n".join(parts)
+    if args.doc:
+        table1.into_markdown(args.doc, "<!-- diagnosis -->", text, end="<!-- /diagnosis -->", flag="--doc")
     print(text + "".join(f"\nplot: {p}" for p in plots))
     return text
 

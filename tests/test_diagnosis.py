@@ -159,9 +159,13 @@ def test_the_diagnosis_tables_count_by_hand(tmp_path):
     timeouts = sum(1 for succ in wins[0] for j, s in enumerate(succ) if not s and j == 2)        # one per seed
     assert s500["failures"] == 9 and s500["timeouts"] == timeouts == 3 and s500["timeouts_by_step"] == {2: 3}
     assert s1000["mean"] == pytest.approx(np.mean([0.5, 0.75, 0.25])) and s1000["timeouts"] == 2
-    text = diagnosis.report(diagnosis.Args(results=str(tmp_path), out=str(tmp_path / "out")))
+    doc = tmp_path / "doc.md"
+    doc.write_text("# D\n<!-- diagnosis -->\nold\n<!-- /diagnosis -->\nend\n")
+    os.makedirs(tmp_path / "out")
+    text = diagnosis.report(diagnosis.Args(results=str(tmp_path), out=str(tmp_path / "out"), doc=str(doc)))
     assert "| goal | 500 | abcdef | 0.25 ± 0.20 (3) | 0.12 | 3/9 | 2: 3 |" in text
-    assert os.path.exists(tmp_path / "out" / "horizon.png")
+    assert doc.read_text() == "# D\n<!-- diagnosis -->\n" + text + "\n<!-- /diagnosis -->\nend\n"
+    assert os.path.exists(tmp_path / "out" / "diagnosis_horizon.png")
 
 
 def test_goal_gap_by_hand(tmp_path):
