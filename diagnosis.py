@@ -174,6 +174,9 @@ def report(args):
         known = artifacts.read(os.path.join(args.results, "lengths.json"), artifacts.read_json, "lengths record")
         if "data" in varied and known:
             parts.append(lengths_table({p: k for p, k in known.items() if any(p in key for key in rows)}))
+        gap = artifacts.read(os.path.join(args.results, "goal_gap.json"), artifacts.read_json, "goal-gap record")
+        if "goal_source" in varied and gap:
+            parts.append(gap_table(gap))
         if name == "1. horizon":
             plots.append(curve(rows, 1, os.path.join(args.out, "diagnosis_horizon.png"),
                                "HammerCleanup: success against horizon"))
@@ -220,6 +223,15 @@ def lengths_table(known):
     lines = ["| data | made | demos | length mean ± std | fraction of the horizon |", "|---|---|---|---|---|"]
     for path, k in sorted(known.items()):
         lines.append(f"| {path} | {k['kind']} | {k['demos']} | {k['mean']:.0f} ± {k['std']:.0f} | {k['fraction_of_horizon']:.2f} |")
+    return "\n".join(lines)
+
+
+def gap_table(gap):
+    lines = [f"Distance to the nearest training goal (normalised low-dim obs; data version {gap['dataset_fingerprint'][:6]}):",
+             "", "| goals | n | mean | median | 90th percentile |", "|---|---|---|---|---|"]
+    for name, what in (("test", "the trials' (the expert's last frames)"), ("held_out", "held-out demos' (generated)")):
+        g = gap[name]
+        lines.append(f"| {what} | {g['n']} | {g['mean']:.2f} | {g['median']:.2f} | {g['p90']:.2f} |")
     return "\n".join(lines)
 
 

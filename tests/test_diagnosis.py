@@ -192,6 +192,9 @@ def test_goal_gap_by_hand(tmp_path):
     assert gap["test"][1] <= 3.0 + 1e-9
     (v,) = valid.values()
     assert gap["held_out"] == [pytest.approx(min(np.linalg.norm(o - norm({k: v["obs"][k][-1] for k in keys})) for o in others))]
+    rec = {"dataset_fingerprint": "0123456789", **{k: diagnosis.summary(v) for k, v in gap.items()}}
+    text = diagnosis.gap_table(rec)
+    assert f"| the trials' (the expert's last frames) | 2 | {np.mean(gap['test']):.2f} | {np.median(gap['test']):.2f} |" in text
 
 
 def test_demo_lengths_are_the_files_own(coffee_file, tmp_path):
