@@ -330,19 +330,27 @@ def trial_goal(env, task, seed, i, expert_env=None, goals=None, gen=None):
     return {k: obs[k] for k in [*low, *data.IMAGE_KEYS] if k in obs}, draw
 
 
-def expert_final(runner, task, seed, i):
-    """(draw, last stored state, last stored observation) of the expert's first successful draw."""
-    horizon, runner.horizon = runner.horizon, type(runner).horizon_default   # the expert has the task's horizon
+def first_success(runner, seed, i, episode, draws, who, check):
+    """(draw, last stored state, last stored observation) of trial (seed, i)'s first draw d = 0, 1, ...
+    whose episode(d) succeeds, run at the task's own horizon; if `draws` all fail, an error naming `who`
+    failed and what to `check`."""
+    horizon, runner.horizon = runner.horizon, type(runner).horizon_default   # the goal's run has the task's horizon
     try:
-        for draw in range(MAX_DRAWS):
-            ep, _ = data.run_episode(task, trial_seed(seed, i, draw), images=runner.use_camera_obs,
-                                     camera_size=runner.camera_heights[0], env=runner)
+        for draw in range(draws):
+            ep = episode(draw)
             if ep["success"]:
                 return draw, ep["states"][-1], {k: v[-1] for k, v in ep["obs"].items()}
     finally:
         runner.horizon = horizon
-    raise RuntimeError(f"the scripted expert failed {MAX_DRAWS} draws in a row for trial ({seed}, {i}); "
-                       f"check the task's expert with bench/expert_success.py.")
+    raise RuntimeError(f"{who} failed {draws} draws in a row for trial ({seed}, {i}); {check}.")
+
+
+def expert_final(runner, task, seed, i):
+    """(draw, last stored state, last stored observation) of the expert's first successful draw."""
+    episode = lambda draw: data.run_episode(task, trial_seed(seed, i, draw), images=runner.use_camera_obs,
+                                            camera_size=runner.camera_heights[0], env=runner)[0]
+    return first_success(runner, seed, i, episode, MAX_DRAWS, "the scripted expert",
+                         "check the task's expert with bench/expert_success.py")
 
 
 def generated_final(runner, task, seed, i, gen):
@@ -351,17 +359,10 @@ def generated_final(runner, task, seed, i, gen):
     mimicgen.generate_episode seeds its scene as initial_state does, so each draw starts where its rollout
     will; its other draws (segment offsets, source choice, noise) come from the same trial seed."""
     sources, opts = gen
-    horizon, runner.horizon = runner.horizon, type(runner).horizon_default
-    try:
-        for draw in range(GEN_DRAWS):
-            ep = mimicgen.generate_episode(runner, task, sources, trial_seed(seed, i, draw),
-                                           images=runner.use_camera_obs, **opts)
-            if ep["success"]:
-                return draw, ep["states"][-1], {k: v[-1] for k, v in ep["obs"].items()}
-    finally:
-        runner.horizon = horizon
-    raise RuntimeError(f"MimicGen failed {GEN_DRAWS} draws in a row for trial ({seed}, {i}); check the task's "
-                       f"generation with `01_data.py generate`.")
+    episode = lambda draw: mimicgen.generate_episode(runner, task, sources, trial_seed(seed, i, draw),
+                                                     images=runner.use_camera_obs, **opts)
+    return first_success(runner, seed, i, episode, GEN_DRAWS, "MimicGen",
+                         "check the task's generation with `01_data.py generate`")
 
 
 def generation_of(dataset, task):
@@ -462,9 +463,9 @@ def goal_code(generated=None):
     generated: (sources' fingerprint, options) of --goal-source generated, whose goals are a store of their own."""
     if generated is None:
         return trial_goals.code_digest([data.run_episode, data.Recorder, data.reset_to, trial_seed, initial_state,
-                                        trial_goal, expert_final], (SEED_TAG, MAX_DRAWS))
-    return trial_goals.code_digest([data.Recorder, data.reset_to, trial_seed, initial_state, trial_goal, generated_final,
-                                    mimicgen], (SEED_TAG, GEN_DRAWS, "generated", generated))
+                                        trial_goal, first_success, expert_final], (SEED_TAG, MAX_DRAWS))
+    return trial_goals.code_digest([data.Recorder, data.reset_to, trial_seed, initial_state, trial_goal, first_success,
+                                    generated_final, mimicgen], (SEED_TAG, GEN_DRAWS, "generated", generated))
 
 
 def _run(job):
