@@ -163,6 +163,7 @@ OBJECTS = {
                 "serving_region": "serving_main"},
     "coffee_preparation": {"mug": "mug_main", "coffee_machine": "coffee_machine_main", "drawer": "cabinet_drawer",
                            "coffee_pod": "coffee_pod_main"},
+    "square": {"square_nut": "square_nut_main", "square_peg": "peg1"},
     "push1": {"box": "box_main", "goal": "goal_main"},
     "push2": {"box": "box_main", "obstacle": "obstacle_main", "goal": "goal_main"},
 }
@@ -180,14 +181,15 @@ SUBTASKS = {
     "coffee_preparation": spec(("mug", "grasp_mug", (5, 10)), ("coffee_machine", "place_mug", (5, 10)),
                                ("drawer", "open_drawer", (5, 10)), ("coffee_pod", "grasp_pod", (5, 10)),
                                ("coffee_machine", None, (0, 0))),
+    "square": spec(("square_nut", "grasp", (10, 20)), ("square_peg", None, (0, 0))),
     "push1": spec(("box", "contact", (0, 0)), ("goal", None, (0, 0))),
     "push2": spec(("box", "contact", (0, 0)), ("obstacle", "around", (0, 0)), ("goal", None, (0, 0))),
 }
-# Source selection per task: MimicGen's configs choose at random for these seven. The pushing
-# tasks pick among the 3 sources whose box started nearest (MimicGen's choice for Square and
+# Source selection per task: MimicGen's configs choose at random for these seven, and among the 3
+# nearest for Square (its config, kept here). The pushing tasks pick among the 3 sources whose box started nearest (MimicGen's choice for Square and
 # Stack, where the object's pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at
 # random, and 1-3 with the push carried in the box's frame (docs/mimicgen.md).
-SELECTION = {"push1": "nearest", "push2": "nearest"}
+SELECTION = {"square": "nearest", "push1": "nearest", "push2": "nearest"}
 # Default source demos. teleop.py's operator model makes them, except on the two long tasks where
 # it finished none of its attempts within the 800-step horizon (docs/mimicgen.md, "Where the long
 # tasks' sources fail"). CoffeePreparation's scripted expert alone takes 599-676 of the 800 steps,
@@ -424,9 +426,11 @@ def generate(args, exist_ok=False):
     def record():   # the source by name and content, not by path: the file's bytes (which records key on)
         rate = tally["successes"] / max(tally["attempts"], 1)           # must not depend on the folder it was made in
         print(f"generation success rate {tally['successes']}/{tally['attempts']} = {rate:.3f}")
+        made_by = teleop.source_operator(source)     # recorded only where the source file records it
         return {"mimicgen": json.dumps({**tally, "success_rate": rate, "source": os.path.basename(source),
                                         "source_fingerprint": artifacts.fingerprint(source),
-                                        "source_demos": names, "seed": args.seed, **opts})}
+                                        "source_demos": names, "seed": args.seed, **opts,
+                                        **({"source_operator": made_by} if made_by else {})})}
 
     return data.write_new(out, eps, Env.env_args_static(args.images, args.camera_size), args, exist_ok, record)
 

@@ -3,9 +3,11 @@
 MimicGen's source demos (about 10 per task) come from one person teleoperating with a
 SpaceMouse (Mandlekar et al. 2023). Our source demos come from this model of such a person,
 wrapped around each task's scripted expert (tasks/): the expert decides *where* to go, the
-model decides *how* a person gets there. Its parameters are in one place, `OPERATOR`, set from
+model decides *how* a person gets there. Its parameters are in one place: `FIXED`, set from
 what is known about human teleoperation (docs/mimicgen.md, "The teleoperator model") before
-any measurement was made with its data, and never tuned on one:
+any measurement was made with its data, and one pace, `SQUARE_PACE`, fitted once to people's
+published Square demos (docs/mimicgen.md, "Calibrating the operator on Square"); `OPERATORS`
+holds both operators, and no downstream result tunes either:
 
 - a reaction delay: a person acts on what they saw about 0.2 s ago (a simple visual
   reaction time), so commands lag the scene by 4 steps at 20 Hz; approaching a target they
@@ -18,12 +20,16 @@ any measurement was made with its data, and never tuned on one:
   drift with a 0.5 s time constant on the six arm dimensions, which the feedback corrects.
 
 Run
-  python teleop.py --task coffee --n 10   # -> data/coffee_source.hdf5, MimicGen's source demos
+  python teleop.py --task coffee --n 10                       # -> data/coffee_source.hdf5, MimicGen's sources
+  python teleop.py --task coffee --n 10 --operator calibrated # the same person at the pace fitted on Square
+  python teleop.py calibrate                                  # the fit: ~10 min on 2 cores
 
 Imports 01_data.py and tasks/; imported by mimicgen.py (`generate` makes its default source
 file with it).
 """
+import dataclasses
 import importlib
+import json
 import os
 from dataclasses import dataclass
 
@@ -32,6 +38,7 @@ import numpy as np
 import cli
 
 SOURCE_TAG = 3571        # keeps source-demo draws apart from collection's, generation's and evaluation's
+CALIBRATION_TAG = 2718   # ... and the calibration's episodes apart from the source demos'
 
 
 @dataclass(frozen=True)
@@ -47,7 +54,21 @@ class Operator:
     drift_tau_steps: float = 10.0       # ... correlated over 0.5 s
 
 
-OPERATOR = Operator()
+    def at_pace(self, pace):
+        """The same person `pace` times quicker: every duration (pauses, late stops, the hand's lag) is
+        `pace` times shorter and the puck is pushed `pace` times harder (the clip at full deflection
+        still holds). How often they pause or stop late, and how their hand drifts, stay."""
+        steps = lambda n: max(1, int(round(n / pace)))
+        return dataclasses.replace(self, speed=tuple(v * pace for v in self.speed), reaction_steps=steps(self.reaction_steps),
+                                   pause_steps=tuple(steps(n) for n in self.pause_steps), lag_steps=self.lag_steps / pace)
+
+
+FIXED = Operator()     # as first fixed, from what is known of people, before any measurement
+# The pace fitted once, on Square alone, to robomimic's proficient-human Square demos (30,154 frames over
+# 200 demos: 150.8 steps); `python teleop.py calibrate` measures it (docs/mimicgen.md, "Calibrating").
+SQUARE_PACE = 2.359   # results/calibration/square_pace.json: 2.3591, rounded
+OPERATORS = {"fixed": FIXED, "calibrated": FIXED.at_pace(SQUARE_PACE)}
+OPERATOR = OPERATORS["fixed"]   # the default source demos' operator (docs/mimicgen.md says when it changes)
 
 
 class Teleoperator:
@@ -98,14 +119,14 @@ class Teleoperator:
         return self.out.copy()
 
 
-def teleoperated(expert, rng):
-    """01's run_episode hook: the expert, driven by the teleoperator model."""
-    return Teleoperator(expert, rng)
+def driven_by(op):
+    """01's run_episode hook: the expert, driven by the operator `op`."""
+    return lambda expert, rng: Teleoperator(expert, rng, op)
 
 
 def _worker(job):
-    task, seed, images, camera_size = job
-    return importlib.import_module("01_data")._worker_episode((task, seed, images, camera_size, 0.0), teleoperated)
+    task, seed, images, camera_size, op = job
+    return importlib.import_module("01_data")._worker_episode((task, seed, images, camera_size, 0.0), driven_by(op))
 
 
 @dataclass
@@ -123,6 +144,8 @@ class Args:
     """also store 84x84 agentview and eye-in-hand frames"""
     camera_size: cli.Count = 84
     """image side in pixels"""
+    operator: str = "fixed"
+    """the operator's parameters: fixed (as first set) or calibrated (its pace fitted on Square)"""
     valid_frac: cli.NonNegative = 0.0
     """fraction in mask/valid (none: every source demo is a source)"""
     out: str = ""
@@ -136,7 +159,8 @@ def collect_sources(args, exist_ok=False):
     task = tasks.resolve(args.task)
     Env, _ = tasks.get(task)
     out = args.out or os.path.join("data", f"{task}_source.hdf5")
-    eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size), args.n,
+    op = operator(args.operator)
+    eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size, op), args.n,
                         args.workers, desc=f"teleoperate {task}", journal=(out + ".attempts", None))
 
     def some(eps):      # no file at all rather than an empty one
@@ -149,8 +173,87 @@ def collect_sources(args, exist_ok=False):
                                  f"{Env.horizon_default}-step horizon; give source demos with --source FILE "
                                  f"(e.g. `python 01_data.py collect --task {task} --n 10 --out FILE`).")
 
-    return data.write_new(out, some(eps), Env.env_args_static(args.images, args.camera_size), args, exist_ok)
+    # provenance: the operator's parameters, in the file. DEVIATION (kept for the files already measured):
+    # the fixed operator's files carry none, as they did before there was a second operator, so that they
+    # stay the same bytes; a source file without `operator` was made by the fixed one.
+    attrs = None if op == FIXED else (lambda: {"operator": json.dumps({"name": args.operator, **dataclasses.asdict(op)})})
+    return data.write_new(out, some(eps), Env.env_args_static(args.images, args.camera_size), args, exist_ok, attrs)
+
+
+def operator(name):
+    if name not in OPERATORS:
+        raise importlib.import_module("tasks").UserError(f"unknown --operator {name!r}; choose one of: {', '.join(OPERATORS)}.")
+    return OPERATORS[name]
+
+
+def source_operator(path):
+    """The operator recorded in a source file (name and parameters), or None where none is (the fixed
+    operator's files, collect_sources' DEVIATION, and files it did not make)."""
+    data = importlib.import_module("01_data")
+    with data.open_dataset(path) as f:
+        a = f["data"].attrs
+        return json.loads(a["operator"]) if "operator" in a else None
+
+
+# ============================================================================ Calibration on Square
+@dataclass
+class Calibrate:
+    """Fit the operator's pace (Operator.at_pace) on one task to a published human mean length: each
+    grid pace drives `episodes` seeded attempts; the pace where the successful attempts' mean length
+    crosses the target is interpolated between grid points and measured again."""
+    task: str = "square"
+    """the anchor task (robosuite's NutAssemblySquare, published human demos)"""
+    target: float = 150.8
+    """the human mean length in steps (robomimic's proficient-human Square: 30,154 frames / 200 demos)"""
+    paces: tuple[float, ...] = (1.0, 1.5, 2.0, 2.5, 3.0)
+    """the grid of paces tried"""
+    episodes: cli.Count = 30
+    """attempts per pace (seeds (seed, i, CALIBRATION_TAG))"""
+    seed: cli.Natural = 0
+    """the attempts' seed"""
+    out: str = "results/calibration/square_pace.json"
+    """where the fit's inputs and results are written"""
+
+
+def pace_lengths(task, op, episodes, seed, env=None):
+    """(success rate, mean and std length of the successes, env) of `episodes` attempts driven by `op`."""
+    data = importlib.import_module("01_data")
+    ok, lengths = [], []
+    for i in range(episodes):
+        ep, env = data.run_episode(task, [seed, i, CALIBRATION_TAG], noise=0.0, env=env, operator=driven_by(op))
+        ok.append(ep["success"])
+        lengths.append(len(ep["actions"]))
+    good = [n for n, s in zip(lengths, ok) if s]
+    return float(np.mean(ok)), float(np.mean(good)) if good else float("nan"), float(np.std(good)) if good else 0.0, env
+
+
+def calibrate(args):
+    task = importlib.import_module("tasks").resolve(args.task)
+    rows, env = [], None
+    for pace in sorted(args.paces):
+        rate, mean, std, env = pace_lengths(task, FIXED.at_pace(pace), args.episodes, args.seed, env)
+        rows.append({"pace": pace, "success": rate, "length": mean, "std": std})
+        print(f"pace {pace:.2f}: success {rate:.2f}, length {mean:.1f} +- {std:.1f}", flush=True)
+    fit = None
+    for a, b in zip(rows, rows[1:]):          # the mean length falls as the pace rises
+        if (a["length"] - args.target) * (b["length"] - args.target) <= 0:
+            fit = a["pace"] + (a["length"] - args.target) / (a["length"] - b["length"]) * (b["pace"] - a["pace"])
+            break
+    if fit is None:
+        raise importlib.import_module("tasks").UserError(
+            f"no pace in {args.paces} brackets {args.target} steps on {task}; widen --paces.")
+    rate, mean, std, env = pace_lengths(task, FIXED.at_pace(fit), args.episodes, args.seed, env)
+    print(f"fit: pace {fit:.3f} -> success {rate:.2f}, length {mean:.1f} +- {std:.1f} (target {args.target})")
+    result = {"task": task, "target": args.target, "episodes": args.episodes, "seed": args.seed, "grid": rows,
+              "pace": fit, "at_fit": {"success": rate, "length": mean, "std": std},
+              "operator": dataclasses.asdict(FIXED.at_pace(fit))}
+    importlib.import_module("artifacts").write_json(args.out, result)
+    return result
+
+
+def main(args):
+    return calibrate(args) if isinstance(args, Calibrate) else collect_sources(args)
 
 
 if __name__ == "__main__":
-    cli.run(collect_sources, {"teleop": Args}, default="teleop")
+    cli.run(main, {"teleop": Args, "calibrate": Calibrate}, default="teleop")

@@ -52,6 +52,7 @@ _REGISTRY = {
     "hammer_cleanup": ("tasks.hammer_cleanup", "HammerCleanup", "HammerCleanupExpert"),
     "coffee_preparation": ("tasks.coffee_preparation", "CoffeePreparation", "CoffeePreparationExpert"),
     "kitchen": ("tasks.kitchen", "Kitchen", "KitchenExpert"),
+    "square": ("tasks.square", "Square", "SquareExpert"),   # robosuite's NutAssemblySquare: the operator's calibration
     "push1": ("tasks.push", "Push1", "Push1Expert"),        # the paper's real-world pushing study (Sec. V-F)
     "push2": ("tasks.push", "Push2", "Push2Expert"),
 }

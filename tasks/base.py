@@ -162,12 +162,15 @@ class TableTask(ManipulationEnv):
         super()._load_model()
         robot = self.robots[0].robot_model
         robot.set_base_xpos(robot.base_xpos_offset["table"](TABLE_SIZE[0]))
-        arena = TableArena(table_full_size=TABLE_SIZE, table_friction=(1.0, 5e-3, 1e-4),
-                           table_offset=TABLE_TOP)
+        arena = self._arena()
         arena.set_origin([0, 0, 0])
         self.objects = self._build_objects()
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
                                       mujoco_objects=list(self.objects.values()))
+
+    def _arena(self):
+        """The table (Square, robosuite's own task, keeps robosuite's table with its pegs)."""
+        return TableArena(table_full_size=TABLE_SIZE, table_friction=(1.0, 5e-3, 1e-4), table_offset=TABLE_TOP)
 
     def _build_objects(self):
         """Return {key: MujocoObject}; fixed ones must have their root pose set here."""

@@ -240,3 +240,26 @@ def test_push_success_radius_and_obstacle_rule():
     # the detour passes the obstacle on the robot's side, clear of it
     path = env.path()
     assert len(path) == 4 and all(p[0] < o[0] - 0.1 for p in path[:3])
+
+
+def test_square_success_is_robosuites():
+    """Square's success test against robosuite's own NutAssemblySquare, the nut hand-placed at the
+    same spots in both (on the peg, high on it, beside it, 2 cm off its axis)."""
+    import robosuite
+    from tasks.square import NUT_HH, TABLE_Z
+    ours = tasks.make("square")
+    ours.rng = np.random.default_rng(0)
+    ours.reset()
+    theirs = robosuite.make("NutAssemblySquare", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+                            use_camera_obs=False)
+    theirs.reset()
+    peg = ours.peg_pos()
+    np.testing.assert_allclose(peg, theirs.sim.data.body_xpos[theirs.peg1_body_id])
+    rest = TABLE_Z + NUT_HH + 0.001
+    cases = {"on the peg": ([*peg[:2], rest], True), "high on the peg": ([*peg[:2], TABLE_Z + 0.06], False),
+             "beside the peg": ([peg[0] + 0.04, peg[1], rest], False), "2 cm off": ([peg[0], peg[1] + 0.02, rest], True)}
+    for name, (pos, want) in cases.items():
+        for env, joint in ((ours, ours.objects["square_nut"].joints[0]), (theirs, theirs.nuts[0].joints[0])):
+            env.sim.data.set_joint_qpos(joint, np.array([*pos, 1, 0, 0, 0]))
+            env.sim.forward()
+        assert ours._check_success() is want and bool(theirs._check_success()) is want, name

@@ -3,6 +3,7 @@ expert (its phases and actions written out), and one real source demo."""
 import dataclasses
 
 import numpy as np
+import pytest
 
 import teleop
 
@@ -81,7 +82,7 @@ def test_drift_is_slow_and_scales_with_the_command():
 
 
 def test_a_teleoperated_source_demo_succeeds_and_is_slower_than_the_expert(data):
-    ep, _ = data.run_episode("threading", [0, 0, teleop.SOURCE_TAG], noise=0.0, operator=teleop.teleoperated)
+    ep, _ = data.run_episode("threading", [0, 0, teleop.SOURCE_TAG], noise=0.0, operator=teleop.driven_by(teleop.OPERATOR))
     ref, _ = data.run_episode("threading", [0, 0, teleop.SOURCE_TAG], noise=0.0)
     assert ep["success"] and ref["success"]
     assert len(ep["actions"]) > len(ref["actions"])
@@ -89,9 +90,69 @@ def test_a_teleoperated_source_demo_succeeds_and_is_slower_than_the_expert(data)
 
 
 def test_no_source_file_is_written_when_the_operator_finishes_nothing(data, tmp_path, monkeypatch):
-    import pytest
     monkeypatch.setattr(teleop, "_worker", lambda job: {"success": False})
     out = str(tmp_path / "src.hdf5")
     with pytest.raises(data.UserError, match="finished none of its coffee attempts"):
         teleop.collect_sources(teleop.Args(task="coffee", n=1, out=out))
     assert not (tmp_path / "src.hdf5").exists() and not (tmp_path / "src.hdf5.partial").exists()
+
+
+def test_the_pace_parameters_come_from_one_place():
+    """Every operator is FIXED at some pace: at pace 1 it is FIXED itself; at the fitted pace every
+    duration is that many times shorter (in whole steps, at least 1) and the speed that many times larger;
+    what is not pace (how often, the drift) is FIXED's. The default source operator is one of them."""
+    assert teleop.FIXED.at_pace(1.0) == teleop.FIXED
+    p, cal, fixed = teleop.SQUARE_PACE, teleop.OPERATORS["calibrated"], teleop.FIXED
+    assert cal == fixed.at_pace(p)
+    assert cal.speed == tuple(v * p for v in fixed.speed) and cal.lag_steps == fixed.lag_steps / p
+    assert cal.pause_steps == tuple(max(1, round(n / p)) for n in fixed.pause_steps)
+    assert cal.reaction_steps == max(1, round(fixed.reaction_steps / p))
+    assert (cal.pause_prob, cal.late_prob, cal.drift_std, cal.drift_tau_steps) == \
+        (fixed.pause_prob, fixed.late_prob, fixed.drift_std, fixed.drift_tau_steps)
+    assert teleop.FIXED.at_pace(2.0).pause_steps == (2, 6) and teleop.FIXED.at_pace(2.0).reaction_steps == 2
+    assert teleop.OPERATOR in teleop.OPERATORS.values()
+    assert teleop.Teleoperator(None, None).op is teleop.OPERATOR
+
+
+def test_an_unknown_operator_is_refused_in_one_line(data):
+    with pytest.raises(data.UserError, match="unknown --operator 'quick'; choose one of: fixed, calibrated"):
+        teleop.collect_sources(teleop.Args(task="square", n=1, operator="quick", out="/nonexistent/x.hdf5"))
+
+
+@pytest.mark.slow
+def test_a_tiny_square_collection_succeeds_and_generation_carries_its_operator(data, tmp_path):
+    """Two calibrated-operator Square sources (their file names the operator and its parameters), then
+    MimicGen generation from them: the generated file's record carries the same operator."""
+    import json
+    mimicgen = __import__("mimicgen")
+    src, out = str(tmp_path / "square_source.hdf5"), str(tmp_path / "square_generated.hdf5")
+    teleop.collect_sources(teleop.Args(task="square", n=2, operator="calibrated", out=src))
+    made_by = teleop.source_operator(src)
+    want = json.loads(json.dumps({"name": "calibrated", **dataclasses.asdict(teleop.OPERATORS["calibrated"])}))
+    assert made_by == want                         # (as JSON stores it: tuples become lists)
+    demos = data.load_demos(src, split="all")
+    assert len(demos) == 2 and all(d["success"] for d in demos.values())
+    mimicgen.generate(mimicgen.Args(task="square", n=1, source=src, out=out, max_attempts=12))
+    with data.open_dataset(out) as f:
+        record = json.loads(f["data"].attrs["mimicgen"])
+    assert record["source_operator"] == made_by and record["source_fingerprint"]
+
+
+def test_calibrate_interpolates_the_crossing_and_measures_it_again(tmp_path, monkeypatch):
+    """On a stand-in length curve (300 / pace steps), the fit is the straight-line crossing of the target
+    between the two grid paces that bracket it, computed here by hand, and is then measured at that pace."""
+    calls = []
+
+    def fake(task, op, episodes, seed, env=None):
+        pace = op.speed[1] / teleop.FIXED.speed[1]
+        calls.append(pace)
+        return 1.0, 300.0 / pace, 0.0, env
+
+    monkeypatch.setattr(teleop, "pace_lengths", fake)
+    got = teleop.calibrate(teleop.Calibrate(target=150.8, paces=(1.0, 2.0, 3.0), episodes=1,
+                                            out=str(tmp_path / "fit.json")))
+    want = 1.0 + (300.0 - 150.8) / (300.0 - 150.0) * (2.0 - 1.0)   # paces 1 and 2 (300 and 150 steps) bracket it
+    assert abs(got["pace"] - want) < 1e-12 and abs(calls[-1] - want) < 1e-9 and len(calls) == 4
+    assert got["grid"][1]["length"] == 150.0
+    with pytest.raises(teleop.importlib.import_module("tasks").UserError, match="widen --paces"):
+        teleop.calibrate(teleop.Calibrate(target=50.0, paces=(1.0, 2.0), episodes=1, out=str(tmp_path / "f2.json")))
