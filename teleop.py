@@ -144,6 +144,8 @@ class Args:
     """also store 84x84 agentview and eye-in-hand frames"""
     camera_size: cli.Count = 84
     """image side in pixels"""
+    max_attempts: cli.Natural = 0
+    """stop after this many attempts (0: 3 n + 10); the calibrated operator's Kitchen needs about 3.3 n"""
     operator: str = "fixed"
     """the operator's parameters: fixed (as first set) or calibrated (its pace fitted on Square)"""
     valid_frac: cli.NonNegative = 0.0
@@ -161,13 +163,17 @@ def collect_sources(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{task}_source.hdf5")
     op = operator(args.operator)
     eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size, op), args.n,
-                        args.workers, desc=f"teleoperate {task}", journal=(out + ".attempts", None))
+                        args.workers, args.max_attempts or None, desc=f"teleoperate {task}",
+                        journal=(out + ".attempts", None))
 
     def some(eps):      # no file at all rather than an empty one
         count = 0
         for ep in eps:
             count += 1
             yield ep
+        if 0 < count < args.n:
+            print(f"note: the teleoperator model finished {count} of the {args.n} {task} sources asked for within its "
+                  f"attempt limit; {out} holds {count} (pass --max-attempts for more).")
         if not count:
             raise data.UserError(f"the teleoperator model finished none of its {task} attempts within the task's "
                                  f"{Env.horizon_default}-step horizon; give source demos with --source FILE "

@@ -38,9 +38,16 @@ def lengths(task, attempts, drive, env=None):
 
 
 def summary(ok, good, attempts, horizon):
-    m = float(np.mean(good)) if good else float("nan")
-    return {"finished": ok, "attempts": attempts, "length": m, "std": float(np.std(good)) if good else 0.0,
-            "horizon_fraction": m / horizon}
+    """None for the length where no attempt finished."""
+    m = float(np.mean(good)) if good else None
+    return {"finished": ok, "attempts": attempts, "length": m, "std": float(np.std(good)) if good else None,
+            "horizon_fraction": m / horizon if good else None}
+
+
+def cell(r):
+    if r["length"] is None:
+        return f"{r['finished']}/{r['attempts']}"
+    return f"{r['finished']}/{r['attempts']} {r['length']:.0f} +- {r['std']:.0f} ({r['horizon_fraction']:.2f})"
 
 
 if __name__ == "__main__":
@@ -58,6 +65,5 @@ if __name__ == "__main__":
             row[name] = summary(ok, good, a.attempts, horizon)
         out[task] = {"horizon": horizon, **row}
         artifacts.write_json(a.out, out)
-        print(f"{task:22s} " + "  ".join(f"{n}: {r['finished']}/{r['attempts']} {r['length']:.0f} +- {r['std']:.0f} "
-                                         f"({r['horizon_fraction']:.2f} of {horizon})" for n, r in row.items())
+        print(f"{task:22s} horizon {horizon}  " + "  ".join(f"{n}: {cell(r)}" for n, r in row.items())
               + f"  ({time.time() - t0:.0f} s)", flush=True)
