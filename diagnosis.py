@@ -173,7 +173,8 @@ def report(args):
         parts.append(markdown(name, varied, rows))
         known = artifacts.read(os.path.join(args.results, "lengths.json"), artifacts.read_json, "lengths record")
         if "data" in varied and known:
-            parts.append(lengths_table({p: k for p, k in known.items() if any(p in key for key in rows)}))
+            parts.append(lengths_table({p: k for p, k in known.items()      # the files (and versions) the arm's rows read
+                                        if any(k.get("dataset") in key and k["fingerprint"][:6] == key[-1] for key in rows)}))
         gap = artifacts.read(os.path.join(args.results, "goal_gap.json"), artifacts.read_json, "goal-gap record")
         if "goal_source" in varied and gap:
             parts.append(gap_table(gap))
@@ -211,18 +212,23 @@ def demo_lengths(path):
 
 
 def write_lengths(args):
+    """One entry per file and content (a file of the same name remade elsewhere is another entry)."""
     path = os.path.join(args.out, "lengths.json")
     known = artifacts.read(path, artifacts.read_json, "lengths record") or {}
-    known[args.dataset] = {**demo_lengths(args.dataset), "fingerprint": artifacts.fingerprint(args.dataset)}
+    fp = artifacts.fingerprint(args.dataset)
+    key = f"{args.dataset}@{fp[:6]}"
+    known[key] = {**demo_lengths(args.dataset), "dataset": args.dataset, "fingerprint": fp}
     artifacts.write_json(path, known)
-    print(f"{args.dataset}: {known[args.dataset]}")
+    print(f"{key}: {known[key]}")
     return known
 
 
 def lengths_table(known):
-    lines = ["| data | made | demos | length mean ± std | fraction of the horizon |", "|---|---|---|---|---|"]
-    for path, k in sorted(known.items()):
-        lines.append(f"| {path} | {k['kind']} | {k['demos']} | {k['mean']:.0f} ± {k['std']:.0f} | {k['fraction_of_horizon']:.2f} |")
+    lines = ["| data | data version | made | demos | length mean ± std | fraction of the horizon |",
+             "|---|---|---|---|---|---|"]
+    for key, k in sorted(known.items()):
+        lines.append(f"| {k.get('dataset', key.split('@')[0])} | {k['fingerprint'][:6]} | {k['kind']} | {k['demos']} | "
+                     f"{k['mean']:.0f} ± {k['std']:.0f} | {k['fraction_of_horizon']:.2f} |")
     return "\n".join(lines)
 
 

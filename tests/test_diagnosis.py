@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+import artifacts
+
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
 training = importlib.import_module("05_train")
@@ -202,7 +204,9 @@ def test_demo_lengths_are_the_files_own(coffee_file, tmp_path):
     path, eps = coffee_file
     T = np.array([len(e["actions"]) for e in eps])
     known = diagnosis.write_lengths(diagnosis.Lengths(dataset=path, out=str(tmp_path)))
-    got = known[path]
+    version = artifacts.fingerprint(path)[:6]
+    got = known[f"{path}@{version}"]                 # one entry per file and content
     assert got["demos"] == 2 and got["mean"] == pytest.approx(T.mean()) and got["std"] == pytest.approx(T.std())
     assert got["fraction_of_horizon"] == pytest.approx(T.mean() / 400) and got["kind"] == "scripted"
-    assert f"| {path} | scripted | 2 | {T.mean():.0f} ± {T.std():.0f} | {T.mean() / 400:.2f} |" in diagnosis.lengths_table(known)
+    assert (f"| {path} | {version} | scripted | 2 | {T.mean():.0f} ± {T.std():.0f} | {T.mean() / 400:.2f} |"
+            in diagnosis.lengths_table(known))
