@@ -65,7 +65,8 @@ class Args:
     ratio: cli.Positive = 0.5
     """cyclical annealing: fraction R of each cycle spent ramping beta up (Fu et al. 2019)"""
     sigma: cli.Positive = 0.1
-    """decoder standard deviation of the Gaussian likelihood (normalised units or pixels in [0, 1])"""
+    """decoder standard deviation of the Gaussian likelihood (normalised units or pixels in [0, 1]); a
+    DEVIATION: the paper does not give the decoder's likelihood, so it is a Gaussian of fixed std, not learnt"""
     gan_weight: cli.NonNegative = 1.0
     """patch-GAN weight on the decoded subgoal frames (image obs, Sec. IV-B: "a GAN is incorporated"; the
     paper gives no weight, 1 is pix2pix's; 0 turns it off)"""
@@ -93,7 +94,10 @@ class Run:
     """cpu | cuda"""
 
 
-LOGVAR_MIN, LOGVAR_MAX = -8.0, 4.0   # clamp for every log-variance (keeps the KL estimate finite)
+# DEVIATION (not in the paper): every log-variance, the posterior's and each prior mode's, is clamped to
+# [-8, 4]. The paper gives no bound; without one a mode's variance can collapse and the single-sample KL
+# estimate (Eq. 11, second term) runs to infinity.
+LOGVAR_MIN, LOGVAR_MAX = -8.0, 4.0
 
 
 # ============================================================================ 1. Densities

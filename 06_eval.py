@@ -6,9 +6,12 @@ from its seed, runs the task's scripted expert from it and takes the expert's fi
 observation as the goal g, then restarts from the same state and lets the trained agent
 (05_train.py) act for the task's horizon: every goal is reachable and every rollout is
 reproducible from (seed, index) alone, whatever the number of worker processes.
+DEVIATION (the goal convention): the paper does not say where a rollout's goal comes from. It is
+the expert's last frame here, the frame a training goal is; `--goal-source generated` draws it by
+MimicGen's generation instead (docs/evaluation.md, docs/diagnosis.md arm 3).
 
-Subgoal fluctuation (Sec. V-B; the paper's measure is lost with Sec. III-B,
-docs/evaluation.md reconstructs it): each predicted subgoal is mapped to task progress,
+Subgoal fluctuation (Sec. V-B). DEVIATION (reconstructed): the paper's measure is lost with its
+Sec. III-B, and docs/evaluation.md reconstructs it. Each predicted subgoal is mapped to task progress,
 the normalised time index t / (T - 1) of its nearest demonstration frame; a step
 fluctuates when that progress drops by more than eta; a dual policy's step counts if
 either subgoal fluctuates.
@@ -248,7 +251,8 @@ class Agent:
 
 # ============================================================================ 3. One rollout
 def fluctuations(progress, eta=0.1):
-    """Steps t >= 1 at which any subgoal's progress drops by more than eta: progress (T, n_sub)."""
+    """Steps t >= 1 at which any subgoal's progress drops by more than eta: progress (T, n_sub).
+    DEVIATION: the paper's own measure is lost; this one is reconstructed (docs/evaluation.md)."""
     # BEGIN SOLUTION (assignment 6)
     p = np.asarray(progress, float).reshape(len(progress), -1)
     if len(p) < 2:
