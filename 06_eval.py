@@ -563,7 +563,8 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None, dataset=None):
                     seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
                     records[seed] = artifacts.write_json(paths[seed], {
                         "task": task, "obs": args.obs, "policy": args.policy, "seed": seed, **fields,
-                        "commit": artifacts.commit(), "args": dataclasses.asdict(args),
+                        "commit": artifacts.commit(), "machine": artifacts.machine(args.threads),
+                        "args": dataclasses.asdict(args),
                         "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
                         "expert_success": expert_success(mine), "eta": args.eta,
                         "wall_s": round(time.time() - t0, 1), "plan": mine[0]["plan"], "rollouts": compact(mine)})

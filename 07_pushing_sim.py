@@ -181,6 +181,7 @@ def trials(args, task, obs, policy):
                                             f"trials {policy} {task}", dataset=targs.dataset))
         rec = {"task": task, "obs": obs, "policy": policy, "seed": args.seed, "scale": "pushing", "key": key,
                "outcome": outcome, "train_steps": steps(args, obs), "demos": args.demos, "commit": artifacts.commit(),
+               "machine": artifacts.machine(),
                "args": dataclasses.asdict(args), "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in outs])),
                "successes": int(sum(o["success"] for o in outs)), "wall_s": round(time.time() - t0, 1),
                "plan": outs[0]["plan"], "rollouts": evaluation.compact(outs)}

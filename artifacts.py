@@ -271,6 +271,28 @@ def commit():
         return "unknown"
 
 
+def machine(threads=None):
+    """What a record ran on: the CPU's model, its core count, torch's thread count (`threads`, else torch's
+    own setting) and the simulator's and learner's versions. The same clone makes other bytes on another
+    CPU type (docs/data.md), so a record says which."""
+    import importlib.metadata as md
+    if threads is None:
+        threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    versions = {}
+    for name in ("torch", "mujoco", "robosuite"):
+        try:
+            versions[name] = md.version(name)
+        except md.PackageNotFoundError:
+            versions[name] = "missing"
+    return {"cpu": cpu, "cores": os.cpu_count(), "threads": threads, **versions}
+
+
 def pyplot():
     """matplotlib's pyplot on the Agg backend: figures go to files, no display needed."""
     import matplotlib

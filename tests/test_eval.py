@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 import artifacts
 import claims
@@ -202,6 +203,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     assert calls == [[(1, 0)]] and again == recs                         # nothing redone at all
     rec = recs[1]
     assert rec["commit"] and rec["args"]["rollouts"] == 1 and rec["args"]["planner"]["modes"] == 10
+    assert rec["machine"] == artifacts.machine(args.threads)          # the record names its machine
     assert rec["key"] == key and rec["outcome"]["planner.modes"] == 10 and rec["outcome"]["rollouts"] == 1
     # a quick check with other settings gets records of its own and leaves these alone
     quick = evaluation.evaluate(dataclasses.replace(args, seeds=1, rollouts=2))
@@ -353,3 +355,19 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
     assert d_stored == d_fast and set(stored) == set(fast)
     for k in fast:
         assert np.array_equal(stored[k], fast[k]), k
+
+
+def test_a_record_names_its_machine():
+    """artifacts.machine against the sources it reads, taken here another way: the CPU's model line of
+    /proc/cpuinfo, the core count, and the imported packages' own version strings."""
+    import mujoco
+    import robosuite
+    m = artifacts.machine(3)
+    assert m["threads"] == 3 and m["cores"] == os.cpu_count()
+    assert (m["torch"], m["mujoco"], m["robosuite"]) == (torch.__version__, mujoco.__version__, robosuite.__version__)
+    if os.path.exists("/proc/cpuinfo"):
+        models = [line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")]
+        assert m["cpu"] == (models[0] if models else "unknown")
+    torch_threads = torch.get_num_threads()
+    assert artifacts.machine()["threads"] == torch_threads               # torch's own setting where none is given
+
