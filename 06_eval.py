@@ -554,7 +554,7 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None, dataset=None):
                             f"(a collision); move it away and rerun.")
         todo = [seed for seed, rec in enumerate(records) if rec is None]
         if todo:                           # every missing seed's rollouts in one pool; a seed is written when done
-            outs, t0 = [], time.time()
+            outs, t0, machine = [], time.time(), artifacts.machine(args.threads)
             for o in run_rollouts(ckpt, task, [(seed, i) for seed in todo for i in range(args.rollouts)],
                                   args.workers, args.eta, f"{args.policy} {task} seeds {todo}", args.horizon,
                                   args.act_latent, agent_cls, dataset, getattr(args, "goal_source", "expert")):
@@ -563,7 +563,7 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None, dataset=None):
                     seed, mine = todo[len(outs) // args.rollouts - 1], outs[-args.rollouts:]
                     records[seed] = artifacts.write_json(paths[seed], {
                         "task": task, "obs": args.obs, "policy": args.policy, "seed": seed, **fields,
-                        "commit": artifacts.commit(), "machine": artifacts.machine(args.threads),
+                        "commit": artifacts.commit(), "machine": machine,
                         "args": dataclasses.asdict(args),
                         "checkpoint": ckpt, "success_rate": float(np.mean([o["success"] for o in mine])),
                         "expert_success": expert_success(mine), "eta": args.eta,

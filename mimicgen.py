@@ -185,10 +185,11 @@ SUBTASKS = {
     "push1": spec(("box", "contact", (0, 0)), ("goal", None, (0, 0))),
     "push2": spec(("box", "contact", (0, 0)), ("obstacle", "around", (0, 0)), ("goal", None, (0, 0))),
 }
-# Source selection per task: MimicGen's configs choose at random for these seven, and among the 3
-# nearest for Square (its config, kept here). The pushing tasks pick among the 3 sources whose box started nearest (MimicGen's choice for Square and
-# Stack, where the object's pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at
-# random, and 1-3 with the push carried in the box's frame (docs/mimicgen.md).
+# Source selection per task: MimicGen's configs choose at random for the seven Table I tasks, and
+# among the 3 nearest for Square (its config, kept here). The pushing tasks pick among the 3
+# sources whose box started nearest (MimicGen's choice for Square and Stack, where the object's
+# pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at random, and 1-3 with the push
+# carried in the box's frame (docs/mimicgen.md).
 SELECTION = {"square": "nearest", "push1": "nearest", "push2": "nearest"}
 # Default source demos. teleop.py's operator model makes them, except on the two long tasks where
 # it finished none of its attempts within the 800-step horizon (docs/mimicgen.md, "Where the long

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import cli
+from tasks import UserError
 
 SOURCE_TAG = 3571        # keeps source-demo draws apart from collection's, generation's and evaluation's
 CALIBRATION_TAG = 2718   # ... and the calibration's episodes apart from the source demos'
@@ -188,7 +189,7 @@ def collect_sources(args, exist_ok=False):
 
 def operator(name):
     if name not in OPERATORS:
-        raise importlib.import_module("tasks").UserError(f"unknown --operator {name!r}; choose one of: {', '.join(OPERATORS)}.")
+        raise UserError(f"unknown --operator {name!r}; choose one of: {', '.join(OPERATORS)}.")
     return OPERATORS[name]
 
 
@@ -221,16 +222,22 @@ class Calibrate:
     """where the fit's inputs and results are written"""
 
 
+def finished_lengths(task, seeds, drive=None, noise=0.0, env=None):
+    """(successes, the successful attempts' lengths, env) of one attempt per seed, the expert driven by
+    `drive` (a run_episode hook such as driven_by(op); None: the expert alone, with action noise `noise`)."""
+    data = importlib.import_module("01_data")
+    ok, good = 0, []
+    for seed in seeds:
+        ep, env = data.run_episode(task, seed, noise=noise, env=env, operator=drive)
+        if ep["success"]:
+            ok, good = ok + 1, good + [len(ep["actions"])]
+    return ok, good, env
+
+
 def pace_lengths(task, op, episodes, seed, env=None):
     """(success rate, mean and std length of the successes, env) of `episodes` attempts driven by `op`."""
-    data = importlib.import_module("01_data")
-    ok, lengths = [], []
-    for i in range(episodes):
-        ep, env = data.run_episode(task, [seed, i, CALIBRATION_TAG], noise=0.0, env=env, operator=driven_by(op))
-        ok.append(ep["success"])
-        lengths.append(len(ep["actions"]))
-    good = [n for n, s in zip(lengths, ok) if s]
-    return float(np.mean(ok)), float(np.mean(good)) if good else float("nan"), float(np.std(good)) if good else 0.0, env
+    ok, good, env = finished_lengths(task, [[seed, i, CALIBRATION_TAG] for i in range(episodes)], driven_by(op), env=env)
+    return ok / episodes, float(np.mean(good)) if good else float("nan"), float(np.std(good)) if good else 0.0, env
 
 
 def calibrate(args):
@@ -246,7 +253,7 @@ def calibrate(args):
             fit = a["pace"] + (a["length"] - args.target) / (a["length"] - b["length"]) * (b["pace"] - a["pace"])
             break
     if fit is None:
-        raise importlib.import_module("tasks").UserError(
+        raise UserError(
             f"no pace in {args.paces} brackets {args.target} steps on {task}; widen --paces.")
     rate, mean, std, env = pace_lengths(task, FIXED.at_pace(fit), args.episodes, args.seed, env)
     print(f"fit: pace {fit:.3f} -> success {rate:.2f}, length {mean:.1f} +- {std:.1f} (target {args.target})")

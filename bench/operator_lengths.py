@@ -8,7 +8,6 @@ the numbers describe the source files each operator would make. Nothing here is 
 fitted on Square alone (`python teleop.py calibrate`). Writes results/calibration/operator_lengths.json.
 """
 import argparse
-import importlib
 import os
 import sys
 import time
@@ -20,21 +19,8 @@ import artifacts  # noqa: E402
 import tasks  # noqa: E402
 import teleop  # noqa: E402
 
-D = importlib.import_module("01_data")
 SEVEN = ("coffee", "threading", "three_piece_assembly", "mug_cleanup", "hammer_cleanup", "kitchen",
          "coffee_preparation")
-
-
-def lengths(task, attempts, drive, env=None):
-    """(successes, lengths of the successful attempts, env) over source seeds 0..attempts-1."""
-    ok, good = 0, []
-    for i in range(attempts):
-        # the expert alone with 01's collection noise; driven by an operator, the hand's drift replaces it
-        ep, env = D.run_episode(task, [0, i, teleop.SOURCE_TAG], noise=0.05 if drive is None else 0.0, env=env,
-                                operator=drive)
-        if ep["success"]:
-            ok, good = ok + 1, good + [len(ep["actions"])]
-    return ok, good, env
 
 
 def summary(ok, good, attempts, horizon):
@@ -61,7 +47,9 @@ if __name__ == "__main__":
     for task in a.tasks:
         horizon, row, env, t0 = tasks.get(task)[0].horizon_default, {}, None, time.time()
         for name, drive in drivers.items():
-            ok, good, env = lengths(task, a.attempts, drive, env)
+            # the expert alone with 01's collection noise; driven by an operator, the hand's drift replaces it
+            seeds = [[0, i, teleop.SOURCE_TAG] for i in range(a.attempts)]
+            ok, good, env = teleop.finished_lengths(task, seeds, drive, 0.05 if drive is None else 0.0, env)
             row[name] = summary(ok, good, a.attempts, horizon)
         out[task] = {"horizon": horizon, **row}
         artifacts.write_json(a.out, out)

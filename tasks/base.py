@@ -377,6 +377,11 @@ def rot_error(R_target, R_current):
     return T.quat2axisangle(T.mat2quat(R_target @ R_current.T))
 
 
+def yaw_of(R):
+    """The rotation about z of a (near-upright) rotation matrix."""
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
 def rotz(a):
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])

@@ -11,7 +11,7 @@ touching the machine base. D0: drawer fixed at (0.15, -0.35), yaw pi; machine fi
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, fixed_object, mjcf_object, rotz
+from tasks.base import TABLE_TOP, Expert, Step, fixed_object, mjcf_object, rotz, yaw_of
 from tasks.coffee import (HINGE_YZ, LID_HALF, POD_HH, TAB_HALF, Coffee, close_lid, insert_pod,
                           grasp_pod, machine_xml, pod_xml)
 from tasks.drawer import DrawerQueries, make_cabinet, open_drawer
@@ -107,7 +107,7 @@ def open_lid(expert):
 class CoffeePreparationExpert(Expert):
     def script(self):
         env = self.env
-        mug_yaw = np.arctan2(env.body_mat("mug_main")[1, 0], env.body_mat("mug_main")[0, 0])
+        mug_yaw = yaw_of(env.body_mat("mug_main"))
         yield from rim_grasp(self, "mug", mug_yaw)
         spot = lambda: env.machine_frame([0, MUG_SPOT_Y, 0.02])
         yield from self.place("mug", spot, MUG_HH, lift_z=TABLE_TOP[2] + 0.2)

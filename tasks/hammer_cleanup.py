@@ -9,7 +9,7 @@ the slide > -0.01.
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, mjcf_object, rotz
+from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, mjcf_object, rotz, yaw_of
 from tasks.drawer import DrawerQueries, close_drawer, make_cabinet, open_drawer
 from tasks.mug_cleanup import CABINET_XY, CABINET_YAW
 
@@ -74,10 +74,6 @@ class HammerCleanup(DrawerQueries, TableTask):
         ]
 
 
-def _yaw(R):
-    return np.arctan2(R[1, 0], R[0, 0])
-
-
 class HammerCleanupExpert(Expert):
     """Open the drawer part way; grasp the handle next to the head (near the centre of mass),
     lay the hammer as it lies in the strip of drawer outside the cabinet; close the drawer."""
@@ -87,7 +83,7 @@ class HammerCleanupExpert(Expert):
         up = np.array([0, 0, 1.0])
         R_handle = rotz(self.rng.uniform(-0.1, 0.1)) @ self.R0
         yield from open_drawer(self, R_handle, PULL)
-        psi = _yaw(env.body_mat("hammer_main"))
+        psi = yaw_of(env.body_mat("hammer_main"))
         R = rotz(psi + self.rng.uniform(-0.05, 0.05)) @ self.R0  # fingers across the handle
         axis = lambda: env.body_mat("hammer_main")[:, 0]
         # mid-handle: the ~2 cm finger pads stay clear of the wider head even with noise;

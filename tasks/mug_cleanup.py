@@ -8,7 +8,7 @@ touching the drawer bottom.
 """
 import numpy as np
 
-from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, cylinder, mjcf_object, ring_of_boxes, rotz
+from tasks.base import TABLE_TOP, Expert, Step, TableTask, box, cylinder, mjcf_object, ring_of_boxes, rotz, yaw_of
 from tasks.drawer import DrawerQueries, close_drawer, make_cabinet, open_drawer
 
 MUG_R_OUT, MUG_R_IN, MUG_HH = 0.032, 0.027, 0.032   # ~6.4 cm tall
@@ -86,7 +86,7 @@ class MugCleanupExpert(Expert):
         env = self.env
         R_handle = rotz(self.rng.uniform(-0.1, 0.1)) @ self.R0   # fingers along the pull direction
         yield from open_drawer(self, R_handle, PULL)
-        mug_yaw = np.arctan2(env.body_mat("mug_main")[1, 0], env.body_mat("mug_main")[0, 0])
+        mug_yaw = yaw_of(env.body_mat("mug_main"))
         yield from rim_grasp(self, "mug", mug_yaw)
         yield from self.place("mug", lambda: env.drawer_bottom_pos(), MUG_HH, lift_z=TABLE_TOP[2] + 0.22)
         yield from close_drawer(self, R_handle)

@@ -22,7 +22,7 @@ from robosuite.environments.manipulation.nut_assembly import NutAssembly
 from robosuite.models.arenas import PegsArena
 from robosuite.models.objects import SquareNutObject
 
-from tasks.base import TABLE_SIZE, Expert, Step, TableTask, rotz
+from tasks.base import TABLE_SIZE, Expert, Step, TableTask, rotz, yaw_of
 
 TABLE_Z = 0.82                               # NutAssembly's table_offset: its top 2 cm above our tasks'
 NUT_X, NUT_Y = (-0.115, -0.11), (0.11, 0.225)   # NutAssemblySquare's UniformRandomSampler ranges
@@ -71,8 +71,7 @@ class Square(TableTask):
         return self.nut_pos() + self.body_mat("square_nut_main")[:, 0] * HANDLE
 
     def nut_yaw(self):
-        R = self.body_mat("square_nut_main")
-        return float(np.arctan2(R[1, 0], R[0, 0]))
+        return yaw_of(self.body_mat("square_nut_main"))
 
     def plan(self):
         return [
