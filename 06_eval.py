@@ -530,8 +530,9 @@ def evaluate(args):
         if not os.path.exists(ckpt):       # a run trained before --keep-every kept nothing along the way
             raise UserError(f"{targs.run} kept no checkpoint at step {args.at_step} (it was trained without "
                             f"--keep-every); pass another --run to train one that keeps them.")
+    made = {"data": mimicgen.kind(targs.dataset), "sources": mimicgen.sources(targs.dataset)}   # how its data were made
     records = run_seeds(args, ckpt, args.task, paths, {"key": key, "outcome": outcome, "scale": scale,
-                                                        "data": mimicgen.kind(targs.dataset)}, dataset=targs.dataset)
+                                                        **{k: v for k, v in made.items() if v}}, dataset=targs.dataset)
     mean, std, _ = summarise(records)
     print(f"{args.policy}  {args.task}  {args.obs}  success {mean:.2f} +- {std:.2f}  "
           f"({args.seeds} seeds x {args.rollouts} rollouts; the expert that gives the goals succeeded in "

@@ -127,7 +127,7 @@ def variant_tags(settings, most=3):
         keys = sorted({k for r in peers for k in settings[r]} - {"dataset_fingerprint"})
         differ = [k for k in keys if len({json.dumps(settings[r].get(k)) for r in peers}) > 1]
         if 0 < len(differ) <= most:
-            tags[row] = " [" + ", ".join(f"{k}={settings[row].get(k)}" for k in differ) + "]"
+            tags[row] = " [" + ", ".join(f"{k}={settings[row].get(k, 'not recorded')}" for k in differ) + "]"
         else:
             tags[row] = f" [{row[3]}]"
     return tags

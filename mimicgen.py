@@ -191,13 +191,12 @@ SUBTASKS = {
 # pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at random, and 1-3 with the push
 # carried in the box's frame (docs/mimicgen.md).
 SELECTION = {"square": "nearest", "push1": "nearest", "push2": "nearest"}
-# Default source demos. teleop.py's operator model makes them, except on the two long tasks where
-# it finished none of its attempts within the 800-step horizon (docs/mimicgen.md, "Where the long
-# tasks' sources fail"). CoffeePreparation's scripted expert alone takes 599-676 of the 800 steps,
-# so no operator slower than the expert fits. Kitchen's operator drags the pot after letting go
-# of the bread, which is not a matter of pace. The model stays as fixed before any measurement.
-# DEVIATION: those two tasks generate from 10 of the scripted expert's demos (01's `collect`,
-# MimicGen's action noise 0.05); Table I marks their rows "(scripted sources)".
+# Default source demos: 10 of teleop.py's operator model at the pace calibrated on Square. A file
+# generated from calibrated sources names them (`source_operator` in its record). Files generated
+# before the calibration name none: their sources were the fixed operator's, except on the two long
+# tasks, where it finished none of its attempts within the 800-step horizon and 10 of the scripted
+# expert's demos stood in (docs/mimicgen.md, "Where the long tasks' sources fail"). Table I marks
+# those older rows "(scripted sources)" by this tuple; no default file is made that way any more.
 SCRIPTED_SOURCES = ("kitchen", "coffee_preparation")
 
 
@@ -437,10 +436,17 @@ def generate(args, exist_ok=False):
 
 
 def make_sources(task, out, workers=1, n=10):
-    """A task's default source demos: the teleoperator model's, or the scripted expert's (SCRIPTED_SOURCES)."""
-    if task in SCRIPTED_SOURCES:
-        return _data().collect(_data().Args(task=task, n=n, workers=workers, valid_frac=0.0, out=out), exist_ok=True)
+    """A task's default source demos: the calibrated teleoperator model's (teleop.OPERATOR)."""
     return teleop.collect_sources(teleop.Args(task=task, n=n, workers=workers, out=out), exist_ok=True)
+
+
+def sources(path):
+    """Whose demos a dataset was generated from: the operator its generation record names, "unrecorded"
+    for a generated file that names none (the fixed operator's, the scripted expert's or a user's sources),
+    None for a file that was not generated here."""
+    with _data().open_dataset(path) as f:
+        made = f["data"].attrs.get("mimicgen")
+    return None if made is None else json.loads(made).get("source_operator", {}).get("name", "unrecorded")
 
 
 def make(demos_from, frames_from=None, **fields):

@@ -64,7 +64,9 @@ def table(args, ev):
         groups.setdefault(row, {}).setdefault(c["policy"], []).append(c)
         # the settings but the task's own (its name, its dataset): rows that average together
         settings[row] = {**{k: v for k, v in outcome.items() if k not in ("task", "dataset_fingerprint")},
-                         "data": c.get("data", "scripted")}    # how the data were made (before issue 16: scripted)
+                         "data": c.get("data", "scripted")}    # how the data were made (records before it: scripted)
+        if "sources" in c:   # whose sources generated the data; records made before they were named have none
+            settings[row]["sources"] = c["sources"]   # (theirs: the fixed operator's, or the scripted expert's on two tasks)
         protocol[row] = cli.digest(settings[row], 6)
     wanted = dict(w.split("=", 1) for w in args.where.split(",") if w) if getattr(args, "where", "") else {}
     keep = {row for row in groups if all(str({"obs": row[1], "scale": row[2], **settings[row]}.get(k)) == v
@@ -75,7 +77,8 @@ def table(args, ev):
     tags = claims.variant_tags(settings)
     name = lambda t, o, sc, v: (f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
                                 + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # mimicgen.py
-                                   and settings[(t, o, sc, v)]["data"] == "generated" else ""))
+                                   and settings[(t, o, sc, v)]["data"] == "generated"
+                                   and "sources" not in settings[(t, o, sc, v)] else ""))
     cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
     lines = ["| task | obs | " + " | ".join(cols) + " | expert |", "|---|---|" + "---|" * (len(cols) + 1)]
     rows = sorted(groups)

@@ -21,7 +21,7 @@ holds both operators, and no downstream result tunes either:
 
 Run
   python teleop.py --task coffee --n 10                       # -> data/coffee_source.hdf5, MimicGen's sources
-  python teleop.py --task coffee --n 10 --operator calibrated # the same person at the pace fitted on Square
+  python teleop.py --task coffee --n 10 --operator fixed      # the same person at the pace first fixed
   python teleop.py calibrate                                  # the fit: ~10 min on 2 cores
 
 Imports 01_data.py and tasks/; imported by mimicgen.py (`generate` makes its default source
@@ -69,7 +69,7 @@ FIXED = Operator()     # as first fixed, from what is known of people, before an
 # 200 demos: 150.8 steps); `python teleop.py calibrate` measures it (docs/mimicgen.md, "Calibrating").
 SQUARE_PACE = 2.359   # results/calibration/square_pace.json: 2.3591, rounded
 OPERATORS = {"fixed": FIXED, "calibrated": FIXED.at_pace(SQUARE_PACE)}
-OPERATOR = OPERATORS["fixed"]   # the default source demos' operator (docs/mimicgen.md says when it changes)
+OPERATOR = OPERATORS["calibrated"]   # the default source demos' operator (every default file since its fit)
 
 
 class Teleoperator:
@@ -146,9 +146,9 @@ class Args:
     camera_size: cli.Count = 84
     """image side in pixels"""
     max_attempts: cli.Natural = 0
-    """stop after this many attempts (0: 3 n + 10); the calibrated operator's Kitchen needs about 3.3 n"""
-    operator: str = "fixed"
-    """the operator's parameters: fixed (as first set) or calibrated (its pace fitted on Square)"""
+    """stop after this many attempts (0: 10 n + 20); the calibrated operator finishes about 1 in 3 on Kitchen"""
+    operator: str = "calibrated"
+    """the operator's parameters: calibrated (its pace fitted on Square) or fixed (as first set)"""
     valid_frac: cli.NonNegative = 0.0
     """fraction in mask/valid (none: every source demo is a source)"""
     out: str = ""
@@ -164,7 +164,7 @@ def collect_sources(args, exist_ok=False):
     out = args.out or os.path.join("data", f"{task}_source.hdf5")
     op = operator(args.operator)
     eps = data.attempts(_worker, lambda i: (task, [args.seed, i, SOURCE_TAG], args.images, args.camera_size, op), args.n,
-                        args.workers, args.max_attempts or None, desc=f"teleoperate {task}",
+                        args.workers, args.max_attempts or 10 * args.n + 20, desc=f"teleoperate {task}",
                         journal=(out + ".attempts", None))
 
     def some(eps):      # no file at all rather than an empty one

@@ -293,17 +293,16 @@ def test_training_generates_a_missing_dataset_by_default(tmp_path, monkeypatch):
         training.resolve(training.at_scale("course", demos_from="human"))
 
 
-def test_the_long_tasks_generate_from_scripted_sources_by_default(monkeypatch):
-    """Kitchen's and CoffeePreparation's default sources are the scripted expert's 10 demos (the
-    operator model fits neither horizon); every other task's are the operator model's."""
+def test_every_task_generates_from_the_calibrated_operators_sources_by_default(monkeypatch):
+    """Every task's default sources are 10 of the operator model's at the pace calibrated on Square, the
+    long tasks' too (the fixed operator fitted neither horizon, and the scripted expert stood in)."""
     data, made = mimicgen._data(), []
-    monkeypatch.setattr(data, "collect", lambda a, exist_ok=False: made.append(("scripted", a.task, a.n, a.noise,
-                                                                                 a.valid_frac, a.out)))
+    monkeypatch.setattr(data, "collect", lambda a, exist_ok=False: made.append(("scripted", a.task)))
     monkeypatch.setattr(mimicgen.teleop, "collect_sources", lambda a, exist_ok=False: made.append(
-        ("teleoperated", a.task, a.n, a.out)))
+        ("teleoperated", a.task, a.n, a.operator, a.out)))
     for task in ("coffee", "kitchen", "coffee_preparation", "hammer_cleanup"):
         mimicgen.make_sources(task, f"data/{task}_source.hdf5")
-    assert made == [("teleoperated", "coffee", 10, "data/coffee_source.hdf5"),
-                    ("scripted", "kitchen", 10, 0.05, 0.0, "data/kitchen_source.hdf5"),
-                    ("scripted", "coffee_preparation", 10, 0.05, 0.0, "data/coffee_preparation_source.hdf5"),
-                    ("teleoperated", "hammer_cleanup", 10, "data/hammer_cleanup_source.hdf5")]
+    assert made == [("teleoperated", t, 10, "calibrated", f"data/{t}_source.hdf5")
+                    for t in ("coffee", "kitchen", "coffee_preparation", "hammer_cleanup")]
+    assert mimicgen.teleop.OPERATOR == mimicgen.teleop.OPERATORS["calibrated"] == mimicgen.teleop.operator(
+        mimicgen.teleop.Args().operator)
