@@ -88,7 +88,7 @@ class Args:
     """Adam learning rate (robomimic)"""
     train_latent: str = "prior"
     """the l_t the policy reads in training: prior (a sample of p(l | s_t, g), as it acts; our measured choice,
-    docs/models.md) | posterior (a sample of q, its gradient reaching q: DESIGN's reading of Fig. 1) | detached"""
+    docs/models.md) | posterior (a sample of q, its gradient reaching q: the design contract's reading of Fig. 1) | detached"""
     dataset: str = ""
     """dataset path (default data/<task>[_image][_paper][_scripted].hdf5)"""
     run: str = ""

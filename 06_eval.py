@@ -113,7 +113,7 @@ class Table:
     results: str = "results"
     """results folder"""
     where: str = ""
-    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (README's Table I)"""
+    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (docs/results.md's Table I)"""
     readme: str = ""
     """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 

@@ -153,17 +153,17 @@ def reach_table(groups, rows, cols, name):
 
 
 def into_markdown(path, start, text, end="<!-- /table1 -->", flag="--readme"):
-    """Put `text` between the line `start` and the next `end` of a Markdown file (README's Table I
+    """Put `text` between the line `start` and the next `end` of a Markdown file (docs/results.md's Table I
     is this command's output, not a copy made by hand); the file must hold both lines. flag: the
     option that named the file, for the error messages."""
     if not os.path.isfile(path):
-        raise artifacts.UserError(f"{flag} {path} is not a file; pass the Markdown file (e.g. README.md) that holds "
+        raise artifacts.UserError(f"{flag} {path} is not a file; pass the Markdown file (e.g. docs/results.md) that holds "
                                   f"the '{start}' line.")
     try:
         with open(path, encoding="utf-8") as f:
             lines = f.read().split("\n")
     except UnicodeDecodeError:
-        raise artifacts.UserError(f"{flag} {path} is not a text file; pass the Markdown file (e.g. README.md).") from None
+        raise artifacts.UserError(f"{flag} {path} is not a text file; pass the Markdown file (e.g. docs/results.md).") from None
     if start not in lines or end not in lines[lines.index(start):]:
         raise artifacts.UserError(f"{path} has no '{start}' line followed by '{end}'; add the two lines where the table goes.")
     i = lines.index(start)

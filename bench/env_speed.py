@@ -9,7 +9,7 @@ own controller substeps (`lean=False`: tasks/lean_control.py off, the same numbe
 beside the default lean path. References, same run:
 robosuite Lift (Panda, OSC, 20 Hz, random actions) without images, and Lift with both
 84x84 cameras through robosuite's default render path. Prints ratios; asserts nothing.
-Targets (issue 2): task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path.
+Targets: task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path.
 """
 import argparse
 import importlib

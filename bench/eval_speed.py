@@ -8,7 +8,7 @@ Each worker (one core, as 06_eval.py's) runs `steps` env steps from a fixed init
 resetting (untimed) when an episode ends, first with random actions, then with the agent choosing
 every action (planner re-planning each step + LSTM policy). Without a checkpoint an agent
 is trained for one step in a temporary folder (its speed does not depend on its weights).
-Target (issue 6): agent >= 0.8x random. Best of `rounds`. Asserts nothing.
+Target: agent >= 0.8x random. Best of `rounds`. Asserts nothing.
 """
 import argparse
 import importlib

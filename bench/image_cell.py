@@ -1,4 +1,4 @@
-"""One course image cell (issue 18): what its parts cost, against references measured in the
+"""One course image cell: what its parts cost, against references measured in the
 same run, and the cell's projected wall time on this machine.
 
     MUJOCO_GL=egl python bench/image_cell.py [--dataset data/coffee_image.hdf5] [--workers 2]

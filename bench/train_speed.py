@@ -9,7 +9,7 @@ scale). Samples/s (a sample = one length-10 window) of
            on pre-built tensors of the same shapes
   batch    this project's batch assembly from the dataset (05_train.make_batch, to tensors)
   full     the planner + policy joint step (pds-l1)
-Targets (issue 5): policy >= 0.9x bare; batch >= 5x policy. Best of `rounds`, interleaved,
+Targets: policy >= 0.9x bare; batch >= 5x policy. Best of `rounds`, interleaved,
 so a burst of other work on a shared machine hits both sides alike. Asserts nothing.
 """
 import argparse

@@ -103,6 +103,26 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
         evaluation.table(evaluation.Table(results=results, where="obs=image", readme=str(readme)))
 
 
+def test_rows_say_whose_sources_generated_their_data(tmp_path):
+    """A record made since sources were named carries them ("sources": the operator) and its row is told
+    apart from an older row of the same task by them; an older generated Kitchen row, which names none,
+    is marked "(scripted sources)" (its data came from the scripted expert's demos), Coffee's is not."""
+    results = str(tmp_path)
+    for task, fp, sources in (("kitchen", "old", None), ("kitchen", "new", "calibrated"), ("coffee", "old", None)):
+        for seed in range(2):
+            rolls = [{"i": i, "success": int(i < 5), "steps": 5, "draw": 0, "fluctuations": 0} for i in range(10)]
+            outcome = {"task": task, "obs": "state", "policy": "goal", "scale": "course", "dataset_fingerprint": fp}
+            artifacts.write_json(evaluation.cell_path(results, task, "state", "goal", "course", fp, seed),
+                                 {"task": task, "obs": "state", "policy": "goal", "scale": "course", "seed": seed,
+                                  "outcome": outcome, "rollouts": rolls, "data": "generated",
+                                  **({"sources": sources} if sources else {})})
+    names = [line.split(" | ")[0] for line in evaluation.table(evaluation.Table(results=results)).splitlines()
+             if line.startswith(("| kitchen", "| coffee"))]
+    assert sorted(names) == ["| coffee", "| kitchen [sources=calibrated]", "| kitchen [sources=not recorded] (scripted sources)"]
+    only = evaluation.table(evaluation.Table(results=results, where="sources=calibrated")).splitlines()
+    assert [line.split(" | ")[0] for line in only if line.startswith("| kitchen")] == ["| kitchen"]
+
+
 def test_reach_table_counts_rollouts_by_their_furthest_plan_step(tmp_path):
     """The plan-reach table: per cell, the % of rollouts whose furthest plan step is >= k, k = 1..K,
     counted here by hand; records without the count (older ones) leave their cell out."""
