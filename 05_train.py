@@ -111,8 +111,6 @@ class Args:
     another count orders floating-point sums differently and the runs drift apart"""
     device: str = "cpu"
     """cpu | cuda"""
-    kill_at: cli.Natural = 0
-    """testing aid: die abruptly (no clean-up) when this step starts; 0 never"""
     subgoals: SubgoalArgs = field(default_factory=SubgoalArgs)      # 02_subgoals.Args
     planner: PlannerArgs = field(default_factory=PlannerArgs)        # 03_cvae.Args
     policy_net: PolicyArgs = field(default_factory=PolicyArgs)       # 04_policy.Args
@@ -355,12 +353,15 @@ def load_checkpoint(path, device="cpu"):
 
 
 def check_terms(terms, step, ckpt_path, limit=1e6):
-    """NaN or exploding loss: stop, naming the term and the step; the last checkpoint is good."""
+    """The loss terms as floats; a NaN or exploding one stops the run, naming the term and the step (the last
+    checkpoint is good)."""
+    terms = {k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in terms.items()}
     for name, v in terms.items():
-        if not np.isfinite(v := float(v)) or abs(v) > limit:
+        if not np.isfinite(v) or abs(v) > limit:
             kept = f"the last good checkpoint {ckpt_path} is kept" if os.path.exists(ckpt_path) else "no checkpoint was written yet"
             raise TrainingError(f"loss term '{name}' is {v:.3g} at step {step}; {kept}; "
                                 f"lower --lr (or --planner.beta) and rerun with --resume.")
+    return terms
 
 
 # ============================================================================ 6. Training loop
@@ -419,75 +420,110 @@ def train_locked(args, ckpt_path, csv_path, source=ONE_TASK):
     if ck is not None and not args.resume:
         raise TrainingError(f"{ckpt_path} exists (step {ck['step']} of {args.steps}); pass --resume to continue "
                             f"it or choose another --run folder.")
-    torch.set_flush_denormal(True)   # tiny weights late in training make CPU math 2x slower otherwise
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
-    image, vip_path = mode(args), vip.weights_path(args.dataset)          # image: state | image | features
+    rng = seeded(args)
     train_set, valid, stats, weights = load_data(args)
-    # DEVIATION (features mode): the state batch, since a step costs a state step (the image batch is 16)
-    batch_size = args.image_batch if image == "image" else args.batch
-    dims = data_dims(train_set)
-    models = build_models(args, dims)
-    if image == "image" and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
-        # Sec. IV-B: the shared encoder starts from the VIP-trained one (vip.py, trained when labelling)
-        models["planner"].encoder.frame.load_state_dict(vip.load_weights(vip_path)[0])
-        print(f"planner image encoder initialised from {vip_path}")
-    if image == "features" and ck is None:   # the encoder the cached features came from, kept for rollouts
-        models["frames"].frame.load_state_dict(weights)
-    for m in built(models):
-        m.to(args.device).train()
-    opts = {"main": torch.optim.Adam(trainable(models), lr=args.lr)}
-    if models["disc"] is not None:
-        opts["disc"] = torch.optim.Adam(models["disc"].parameters(), lr=args.lr)
-    start = 0
-    if ck is not None:                # here only with --resume
-        for saved, live in ((ck["models"], models), (ck["opts"], opts)):
-            for k, sd in saved.items():
-                live[k].load_state_dict(sd)
-        rng.bit_generator.state = ck["rng"]["numpy"]
-        torch.set_rng_state(ck["rng"]["torch"])
-        start = ck["step"]
-        print(f"resuming {ckpt_path} at step {start}")
-    artifacts.rewind_log(csv_path, start)
-    valid_starts = np.random.default_rng(12345).integers(len(valid["seq"]), size=batch_size) if valid else None
-    def save(step):
+    image, dims = mode(args), data_dims(train_set)                     # image: state | image | features
+    batch_size = args.image_batch if image == "image" else args.batch  # DEVIATION (features): the state batch
+    models, opts, start = build_run(args, dims, weights, ck, rng)
+    log = Log(args, csv_path, start, valid, batch_size)
+    def save(step):   # and a copy the run never touches again (--keep-every)
         save_checkpoint(ckpt_path, models, opts, args, dims, stats, env_args, step, rng)
-        if args.keep_every and step % args.keep_every == 0:    # a copy the run never touches again
+        if args.keep_every and step % args.keep_every == 0:
             artifacts.copy_file(ckpt_path, kept_path(args.run, step))
-    t0 = time.time()
     bar = tqdm(range(start, args.steps), initial=start, total=args.steps, desc=f"train {args.policy}", unit="step")
     with artifacts.interrupt_flag() as stop, contextlib.closing(bar):   # Ctrl-C: the step finishes, then a checkpoint
         for step in bar:
-            if args.kill_at and step == args.kill_at:
-                os._exit(137)                              # simulate a crash (tests)
+            crash_if_asked(step)                                           # tests only
             batch = make_batch(train_set, draw(train_set, rng, batch_size), image, args.device)
-            # Eq. (11): beta on the cyclical schedule (Fu et al. 2019)
+            # Eq. (11): beta on the cyclical schedule (Fu et al. 2019), laid over the whole run
             beta = cvae.cyclical_beta(step, args.steps, args.planner.cycles, args.planner.ratio, args.planner.beta)
             loss, terms, d_loss = joint_loss(models, batch, beta, args)
-            terms = {k: float(v.detach()) for k, v in terms.items()}
-            check_terms(terms, step, ckpt_path)
-            opts["main"].zero_grad()
-            loss.backward()
-            opts["main"].step()
-            if d_loss is not None:
-                opts["disc"].zero_grad()
-                d_loss.backward()
-                opts["disc"].step()
-            if step % args.log_every == 0 or step == args.steps - 1:
-                row = {"step": step, "beta": beta, "time_s": round(time.time() - t0, 1),
-                       **terms, **valid_nll(models, valid, valid_starts, args)}
-                artifacts.append_log(csv_path, row)
-                bar.set_postfix(nll=f"{row['policy_nll']:.2f}", **({"recon": f"{row['recon']:.1f}"} if "recon" in row else {}))
-            if (step + 1) % args.ckpt_every == 0 or args.keep_every and (step + 1) % args.keep_every == 0 or stop:
+            terms = check_terms(terms, step, ckpt_path)                    # NaN or exploding: stop, naming it
+            optimise(opts, loss, d_loss)
+            log(step, beta, terms, models, bar)
+            if checkpoint_due(args, step + 1) or stop:
                 save(step + 1)
             if stop:
                 raise TrainingError(f"interrupted ({stop[0]}): checkpoint {ckpt_path} at step {step + 1}; "
                                     f"continue with --resume")
     save(args.steps)
     artifacts.plot_losses(csv_path, os.path.join(args.run, "losses.png"))
-    print(f"trained {args.policy} on {args.task} ({args.obs}, {args.scale}) in {time.time() - t0:.0f} s -> {ckpt_path}")
+    print(f"trained {args.policy} on {args.task} ({args.obs}, {args.scale}) in {log.elapsed():.0f} s -> {ckpt_path}")
     return ckpt_path
+
+
+def seeded(args):
+    """torch's threads and seed set, and the batches' generator."""
+    torch.set_flush_denormal(True)   # tiny weights late in training make CPU math 2x slower otherwise
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    return np.random.default_rng(args.seed)
+
+
+def build_run(args, dims, weights, ck, rng):
+    """(models, optimisers, first step): new, their encoders initialised as Sec. IV-B says, or the checkpoint's."""
+    models = build_models(args, dims)
+    vip_path = vip.weights_path(args.dataset)
+    if mode(args) == "image" and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
+        # Sec. IV-B: the shared encoder starts from the VIP-trained one (vip.py, trained when labelling)
+        models["planner"].encoder.frame.load_state_dict(vip.load_weights(vip_path)[0])
+        print(f"planner image encoder initialised from {vip_path}")
+    if mode(args) == "features" and ck is None:   # the encoder the cached features came from, kept for rollouts
+        models["frames"].frame.load_state_dict(weights)
+    for m in built(models):
+        m.to(args.device).train()
+    opts = {"main": torch.optim.Adam(trainable(models), lr=args.lr)}
+    if models["disc"] is not None:
+        opts["disc"] = torch.optim.Adam(models["disc"].parameters(), lr=args.lr)
+    if ck is None:
+        return models, opts, 0
+    for saved, live in ((ck["models"], models), (ck["opts"], opts)):   # here only with --resume
+        for k, sd in saved.items():
+            live[k].load_state_dict(sd)
+    rng.bit_generator.state = ck["rng"]["numpy"]
+    torch.set_rng_state(ck["rng"]["torch"])
+    print(f"resuming {os.path.join(args.run, 'checkpoint.pt')} at step {ck['step']}")
+    return models, opts, ck["step"]
+
+
+def optimise(opts, loss, d_loss):
+    """One step of the joint objective's optimiser, then of the patch discriminator's (image GAN)."""
+    opts["main"].zero_grad()
+    loss.backward()
+    opts["main"].step()
+    if d_loss is not None:
+        opts["disc"].zero_grad()
+        d_loss.backward()
+        opts["disc"].step()
+
+
+def checkpoint_due(args, steps_done):
+    return steps_done % args.ckpt_every == 0 or bool(args.keep_every and steps_done % args.keep_every == 0)
+
+
+class Log:
+    """losses.csv every --log-every steps (the validation NLLs beside the terms) and the progress bar's numbers."""
+    def __init__(self, args, csv_path, start, valid, batch_size):
+        self.args, self.csv_path, self.valid, self.t0 = args, csv_path, valid, time.time()
+        artifacts.rewind_log(csv_path, start)              # a resumed run's rows after `start` are dropped
+        self.starts = np.random.default_rng(12345).integers(len(valid["seq"]), size=batch_size) if valid else None
+
+    def elapsed(self):
+        return time.time() - self.t0
+
+    def __call__(self, step, beta, terms, models, bar):
+        if step % self.args.log_every and step != self.args.steps - 1:
+            return
+        row = {"step": step, "beta": beta, "time_s": round(self.elapsed(), 1),
+               **terms, **valid_nll(models, self.valid, self.starts, self.args)}
+        artifacts.append_log(self.csv_path, row)
+        bar.set_postfix(nll=f"{row['policy_nll']:.2f}", **({"recon": f"{row['recon']:.1f}"} if "recon" in row else {}))
+
+
+def crash_if_asked(step, env="PDS_TEST_CRASH_AT"):
+    """Tests only: the process dies abruptly, with no clean-up, when step `$PDS_TEST_CRASH_AT` starts."""
+    if os.environ.get(env) and step == int(os.environ[env]):
+        os._exit(137)
 
 
 VALID_LATENTS = {"posterior": "valid_nll_posterior", "mode": "valid_nll_mode", "prior": "valid_nll_sample"}

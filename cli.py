@@ -85,7 +85,7 @@ def outcome(args, drop=()):
     the demos to make and how (the dataset's content hash, kept beside, stands for the data),
     and, for a state run, the image settings."""
     skip = {"dataset", "demos", "demos_from", "run", "resume", "ckpt_every", "keep_every", "log_every", "workers",
-            "device", "kill_at",
+            "device",
             "results", "video", "overwrite", "data_dir", *drop}
     if getattr(args, "obs", None) == "state":
         skip.add("image_encoder")      # how frames are encoded is no part of a state run (05's --image-encoder)

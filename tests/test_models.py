@@ -153,7 +153,7 @@ def test_loss_guard_names_term_and_step(tmp_path):
 
 def run_train(*extra, env=None):
     return subprocess.run([sys.executable, "05_train.py", *extra], cwd=ROOT, capture_output=True, text=True,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+                          env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})})
 
 
 def params(path):
@@ -179,7 +179,7 @@ def test_tiny_training_resume_after_kill_and_fresh_process_load(coffee_file, tmp
     assert all(float(rows[-1][c]) < float(rows[0][c]) for c in valid)
     assert len({rows[-1][c] for c in valid}) == 3
     # a crash at step 25 (the last checkpoint is step 20), then --resume
-    b = run_train(*common, "--run", str(tmp_path / "b"), "--kill-at", "25")
+    b = run_train(*common, "--run", str(tmp_path / "b"), env={"PDS_TEST_CRASH_AT": "25"})   # 05's crash_if_asked
     assert b.returncode != 0
     assert params(tmp_path / "b" / "checkpoint.pt")[1]["step"] == 20
     b2 = run_train(*common, "--run", str(tmp_path / "b"), "--resume")
