@@ -27,7 +27,7 @@ Sections
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: generate the data, label, train, evaluate
-  -> pds-l1  coffee  state  success 0.75 +- 0.07  (3 seeds x 20 rollouts; ...)   8-9 min on 2 cores, fresh clone
+  -> pds-l1  coffee  state  success 0.30 +- 0.11  (3 seeds x 20 rollouts; ...)   ~21 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
   python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (raysweep.py)
   python 06_eval.py table                # results/table.md, results/table.png
@@ -57,7 +57,9 @@ import artifacts
 import bc_encoder
 import cli
 import mimicgen
+import tasks
 import trial_goals
+import videos
 import vip
 
 data = importlib.import_module("01_data")
@@ -448,7 +450,6 @@ def _init_worker(*init):
 def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None, goal_source="expert"):
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
-    import tasks
     Env, _ = tasks.get(task)
     module, _, name = (agent_cls or "06_eval:Agent").partition(":")       # 08's multi-task agent: its own
     agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task, dataset=dataset)
@@ -575,7 +576,6 @@ def run_seeds(args, ckpt, task, paths, fields, agent_cls=None, dataset=None):
 
 # ============================================================================ 6. Sweep and Table I
 def sweep(args):
-    import tasks
     if args.backend not in ("local", "ray"):
         raise UserError(f"unknown --backend {args.backend!r}; choose local or ray.")
     check_results(args.results)
@@ -593,8 +593,27 @@ def table(args):
     return importlib.import_module("table1").table(args, sys.modules[__name__])
 
 
-def write_videos(args, ckpt):   # --video N: N rollout videos, drawn by videos.py
-    return importlib.import_module("videos").write(args, ckpt, sys.modules[__name__])
+def write_videos(args, ckpt):
+    """--video N: N rollouts of a cell's checkpoint (trials (0, 0), (0, 1), ...) as MP4 files in results/videos,
+    each frame drawn by videos.py (the agentview, the plan's progress, the planner's subgoal decoded)."""
+    import imageio
+    Env, _ = tasks.get(args.task)
+    agent = Agent(ckpt, sample=args.act_latent == "sample", dataset=args.dataset or None)  # --dataset, if given
+    env = Env(use_camera_obs=True, horizon=args.horizon or None)
+    if not agent.image and agent.models["planner"] is not None:
+        agent.render_subgoal = videos.SubgoalRenderer(agent, Env)
+    out_dir = os.path.join(args.results, "videos")
+    os.makedirs(out_dir, exist_ok=True)
+    for i in range(args.video):
+        frames, done = [], [0]
+
+        def on_step(env, obs, agent, t):
+            done[0] = videos.plan_progress(env, done[0])
+            frames.append(videos.video_frame(env, obs, agent, t, done[0]))
+        r = rollout(env, args.task, agent, 0, i, on_step=on_step)
+        path = os.path.join(out_dir, f"{args.task}_{args.obs}_{args.policy}_seed0_{i}_{'success' if r['success'] else 'fail'}.mp4")
+        imageio.mimwrite(path, frames, fps=20, macro_block_size=1)
+        print(f"wrote {path}")
 
 
 def scaled(cls, argv):
@@ -607,11 +626,11 @@ def main(args):
         return table(args)
     if isinstance(args, Sweep):
         return sweep(args)
+    if args.task == "multi":   # a later chapter's cell, which this one does not know
+        raise UserError("one policy for all seven tasks is 08_multitask.py's cell: run `python 08_multitask.py` "
+                        "with the same flags (without --task).")
     return evaluate(training.resolve(args))
 
 
 if __name__ == "__main__":
-    if cli.flag(sys.argv[1:], "--task", "") == "multi":    # one policy for all tasks: 08_multitask.py's command line
-        importlib.import_module("08_multitask").cli_main()
-    else:
-        cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)
+    cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)

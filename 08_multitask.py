@@ -39,7 +39,7 @@ Sections
   4. Evaluation on every task, and the table beside the paper's
 
 Run
-  python 08_multitask.py --policy pds-l1      # = python 06_eval.py --task multi --policy pds-l1
+  python 08_multitask.py --policy pds-l1      # the multi-task entry (06_eval.py knows single tasks only)
   -> a row per policy: success on each task (3 seeds x 10 rollouts), the average, the paper's beside.
      Measured on one core beside a second lane: 9 min (goal) to 42 min (PDS-v1) of training,
      ~80 min for the 210 rollouts, after the seven image datasets (~40 min each on one core)
@@ -469,16 +469,5 @@ def main(args):
     return sweep(args) if isinstance(args, Sweep) else evaluate(args)
 
 
-def cli_main(argv=None):
-    """The command line; 06_eval.py hands `--task multi` over to it (the flag itself dropped)."""
-    import sys
-    argv = list(sys.argv[1:] if argv is None else argv)
-    for i, a in enumerate(argv):
-        if a == "--task=multi" or (a == "--task" and argv[i + 1: i + 2] == ["multi"]):
-            del argv[i: i + (1 if "=" in a else 2)]
-            break
-    return cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled, argv=argv)
-
-
 if __name__ == "__main__":
-    cli_main()
+    cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)

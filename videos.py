@@ -5,7 +5,7 @@ A state (or frozen-feature) policy's predicted subgoal is a vector; it is shown 
 demo frame, rendered by replaying that frame's stored state. An image policy's decoded
 subgoal frames are shown as they come out of the planner's decoder.
 
-Imports 01_data.py; called by 06_eval.py, which hands itself in (its `Agent` and `rollout`).
+Imports 01_data.py; imported by 06_eval.py, whose `write_videos` runs the rollouts and draws each frame here.
 """
 import importlib
 import os
@@ -63,27 +63,3 @@ class SubgoalRenderer:
         model = self.models[k] if self.models[k] != self.model else None
         self.model = self.models[k]
         return np.ascontiguousarray(data.reset_to(self.env, self.states[k], model)["agentview_image"][::-1])
-
-
-def write(args, ckpt, evaluation):
-    """args.video rollouts of a cell's checkpoint (trials (0, 0), (0, 1), ...) as MP4 files in
-    results/videos; `evaluation` is the 06_eval module (its Agent and rollout)."""
-    import imageio
-    import tasks
-    Env, _ = tasks.get(args.task)
-    agent = evaluation.Agent(ckpt, sample=args.act_latent == "sample", dataset=args.dataset or None)  # --dataset, if given
-    env = Env(use_camera_obs=True, horizon=args.horizon or None)
-    if not agent.image and agent.models["planner"] is not None:
-        agent.render_subgoal = SubgoalRenderer(agent, Env)
-    out_dir = os.path.join(args.results, "videos")
-    os.makedirs(out_dir, exist_ok=True)
-    for i in range(args.video):
-        frames, done = [], [0]
-
-        def on_step(env, obs, agent, t):
-            done[0] = plan_progress(env, done[0])
-            frames.append(video_frame(env, obs, agent, t, done[0]))
-        r = evaluation.rollout(env, args.task, agent, 0, i, on_step=on_step)
-        path = os.path.join(out_dir, f"{args.task}_{args.obs}_{args.policy}_seed0_{i}_{'success' if r['success'] else 'fail'}.mp4")
-        imageio.mimwrite(path, frames, fps=20, macro_block_size=1)
-        print(f"wrote {path}")
