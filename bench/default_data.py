@@ -55,9 +55,10 @@ def measure(task, workers, out):
             t0 = time.time()
             make()
             times[part] = round(time.time() - t0, 1)
-    kept = os.path.join(out, f"{task}.json")       # a file measured again keeps the times of its making
-    if os.path.exists(kept) and artifacts.read_json(kept)["fingerprints"]["generated"] == artifacts.fingerprint(made)[:8]:
-        times = {**artifacts.read_json(kept)["seconds"], **times}
+    kept, fp = os.path.join(out, f"{task}.json"), artifacts.fingerprint(made)[:8]
+    before = artifacts.read_json(kept) if os.path.exists(kept) else None
+    if before and before["fingerprints"]["generated"] == fp:    # a file measured again keeps the times of its making
+        times = {**before["seconds"], **times}
     with importlib.import_module("01_data").open_dataset(made) as f:
         gen = json.loads(f["data"].attrs["mimicgen"])
     rec = {"task": task, "horizon": horizon, "sources": describe(lengths(source), horizon),
@@ -65,7 +66,7 @@ def measure(task, workers, out):
            "generation": {"attempts": gen["attempts"], "successes": gen["successes"],
                           "success_rate": gen["success_rate"]},
            "generated": describe(lengths(made), horizon),
-           "fingerprints": {"sources": artifacts.fingerprint(source)[:8], "generated": artifacts.fingerprint(made)[:8]},
+           "fingerprints": {"sources": artifacts.fingerprint(source)[:8], "generated": fp},
            "seconds": times, "workers": workers, "machine": artifacts.machine(1)}
     artifacts.write_json(kept, rec)
     return rec
