@@ -5,13 +5,13 @@ demo as its subgoal, g_c(s_t) = s_{idx[t]} (Sec. III). This chapter computes idx
 definition of Sec. IV-A, and how consistent each is across demos (the subgoal variance of
 Sec. V-B; its Eq. 3 was lost from the paper's text, docs/subgoals.md reconstructs it).
 The visual definitions are chosen on agentview frames for every dataset, a state-only
-one included (vip.py renders its frames from the stored states), as the paper's are.
+one included (encoders/vip.py renders its frames from the stored states), as the paper's are.
 
 Sections
   1. Definitions   goal, time-I (Eq. 8), time-II (Eq. 9), language-I, visual-I (UVD), visual-II
                    (Eq. 10); `parts`: what each of the ten policies conditions on
   2. UVD           distance-to-goal curve, RBF kernel smoothing, turning points
-  3. Embeddings    VIP on frames (vip.py), or the normalised state when asked
+  3. Embeddings    VIP on frames (encoders/vip.py), or the normalised state when asked
   4. Labelling     definitions -> a sidecar HDF5 next to the dataset (`label`); our rules for K and delta
   5. Variance      Eq. 3 (reconstructed) per definition and camera, table + bar plot (`variance`)
   6. Timeline      one demo's subgoal boundaries per definition, with frames (`plot`)
@@ -21,7 +21,7 @@ Run (100 Coffee demos, state-only, a 2-core laptop CPU)
   python 02_subgoals.py variance data/coffee.hdf5   # ~20 s: table + data/coffee.variance.png
   python 02_subgoals.py plot data/coffee.hdf5 --demo 0   # data/coffee.timeline_demo_0.png
 
-Imports 01_data.py and vip.py; imported by 03_cvae.py and later chapters.
+Imports 01_data.py and encoders/vip.py; imported by 03_cvae.py and later chapters.
 """
 import importlib
 import json
@@ -34,9 +34,9 @@ import numpy as np
 import tyro
 from sklearn.cluster import KMeans
 
-import artifacts
-import cli
-import vip
+from common import artifacts
+from common import cli
+from encoders import vip
 
 data = importlib.import_module("01_data")
 
@@ -235,7 +235,7 @@ def uvd(embeddings, gamma, min_interval):
 
 
 # ============================================================================ 3. Embeddings
-FrameEncoder, vip_loss = vip.FrameEncoder, vip.vip_loss        # the encoder and its objective live in vip.py
+FrameEncoder, vip_loss = vip.FrameEncoder, vip.vip_loss        # the encoder and its objective live in encoders/vip.py
 
 
 def embeddings(demos, dataset, cfg, device="cpu"):
@@ -430,7 +430,7 @@ def variance_values(demos, dataset):
     """The subgoal as Eq. 3 measures it, one column per view: each camera's frames, and
     "both" (the two frames side by side), which is the paper's image observation (Sec. III:
     agent-view and robot-hand-view images). A file without frames gets normalised state and,
-    where labelling rendered them (vip.py), its agentview frames rendered from the stored states."""
+    where labelling rendered them (encoders/vip.py), its agentview frames rendered from the stored states."""
     cols = {c: {n: d["obs"][k] for n, d in demos.items()} for c, k in CAMERAS.items()
             if k in next(iter(demos.values()))["obs"]}
     if len(cols) == 2:

@@ -42,7 +42,7 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
-import cli
+from common import cli
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -158,7 +158,7 @@ class GMMPrior(nn.Module):
 
 class CameraEncoder(nn.Module):
     """Sec. IV-B's shared encoder over the image observation (Sec. III: the agent-view and the
-    robot-hand-view image): (B, C, 84, 84, 3) uint8 -> (B, C dim), one FrameEncoder (vip.py)
+    robot-hand-view image): (B, C, 84, 84, 3) uint8 -> (B, C dim), one FrameEncoder (encoders/vip.py)
     applied to each camera's frame."""
 
     def __init__(self, dim):
@@ -172,7 +172,7 @@ class CameraEncoder(nn.Module):
 class ImageDecoder(nn.Module):
     """[l_t, condition] -> n subgoal frames, (B, n, 84, 84, 3) in [0, 1]: a linear layer to
     (64, 6, 6) and four stride-2 transposed convs (6 -> 11 -> 21 -> 42 -> 84), mirroring the
-    FrameEncoder of vip.py."""
+    FrameEncoder of encoders/vip.py."""
 
     def __init__(self, in_dim, n=1):
         super().__init__()

@@ -27,7 +27,7 @@ Sections
 Run
   python 04_policy.py data/coffee.hdf5 --steps 300   # ~1 min: the action NLL falls
 
-Imports 01_data.py and 02_subgoals.py (the FrameEncoder of vip.py); imported by 05_train.py.
+Imports 01_data.py and 02_subgoals.py (the FrameEncoder of encoders/vip.py); imported by 05_train.py.
 """
 import importlib
 from dataclasses import dataclass, field
@@ -40,7 +40,7 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
-import cli
+from common import cli
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -116,7 +116,7 @@ def gmm_log_prob(a, logits, mu, std):
 # ============================================================================ 2. Observation encoders
 class ObsEncoder(nn.Module):
     """state: the normalised low-dim vector as it is (B, T, D) -> (B, T, D).
-    image: per camera a FrameEncoder (vip.py) -> 64 features, concatenated with the
+    image: per camera a FrameEncoder (encoders/vip.py) -> 64 features, concatenated with the
     normalised proprio vector (robomimic uses ResNet-18 + spatial softmax; DEVIATION: a
     4-layer conv keeps CPU training possible)."""
 

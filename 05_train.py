@@ -12,7 +12,7 @@ follows
 The policy's l_t is a prior sample, as at rollout (06's `Agent`): our measured choice over the
 posterior's latent (docs/models.md). The goal baseline has no planner. Image observations train
 their encoders jointly (the paper's; `--image-encoder joint`); the course scale freezes the VIP
-encoder and trains on its cached per-frame features (docs/models.md; `--image-encoder bc`: bc_encoder.py's).
+encoder and trains on its cached per-frame features (docs/models.md; `--image-encoder bc`: encoders/bc_encoder.py's).
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
 `planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
@@ -42,12 +42,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-import artifacts
-import bc_encoder
-import cli
-import mimicgen
+from common import artifacts
+from encoders import bc_encoder
+from common import cli
+from datagen import mimicgen
 import tasks
-import vip
+from encoders import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -68,7 +68,7 @@ class Args:
     image_encoder: str = "joint"
     """image obs: joint (the encoders train with the planner and policy, the paper's) | frozen (the dataset's VIP
     encoder, frozen, its per-frame features cached: a step costs about a state step; the course scale's) | bc (the
-    same with an encoder pretrained by behaviour cloning on the dataset, bc_encoder.py; docs/models.md)"""
+    same with an encoder pretrained by behaviour cloning on the dataset, encoders/bc_encoder.py; docs/models.md)"""
     policy: str = "pds-l1"
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too);
     bc-rnn, a baseline outside Table I (the goal policy without its goal)"""
@@ -79,7 +79,7 @@ class Args:
     demos: cli.Count = 1000
     """demos to make when the dataset is missing (Sec. V-A: MimicGen's 1000)"""
     demos_from: str = "generated"
-    """how a missing dataset is made: generated (MimicGen from teleop.py's 10 source demos, as the paper's) | scripted"""
+    """how a missing dataset is made: generated (MimicGen from datagen/teleop.py's 10 source demos, as the paper's) | scripted"""
     batch: cli.Count = 100
     """windows per step, state observations (robomimic)"""
     image_batch: cli.Count = 16
@@ -465,7 +465,7 @@ def build_run(args, dims, weights, ck, rng):
     models = build_models(args, dims)
     vip_path = vip.weights_path(args.dataset)
     if mode(args) == "image" and models["planner"] is not None and os.path.exists(vip_path) and ck is None:
-        # Sec. IV-B: the shared encoder starts from the VIP-trained one (vip.py, trained when labelling)
+        # Sec. IV-B: the shared encoder starts from the VIP-trained one (encoders/vip.py, trained when labelling)
         models["planner"].encoder.frame.load_state_dict(vip.load_weights(vip_path)[0])
         print(f"planner image encoder initialised from {vip_path}")
     if mode(args) == "features" and ck is None:   # the encoder the cached features came from, kept for rollouts

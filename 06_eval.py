@@ -22,20 +22,20 @@ Sections
   3. One rollout: the expert's goal (a failed expert run is redrawn), restart, agent; fluctuation
   4. Worker processes
   5. Evaluate a cell; the main command (trains what is missing first)
-  6. Sweep (local, or on Ray: raysweep.py), Table I (Markdown + heat-map PNG, average rows), the
-     paper's claims C1, C2, C4 and the fluctuation summary (claims.py); videos (videos.py)
+  6. Sweep (local, or on Ray: common/raysweep.py), Table I (Markdown + heat-map PNG, average rows), the
+     paper's claims C1, C2, C4 and the fluctuation summary (paper/claims.py); videos (paper/videos.py)
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: generate the data, label, train, evaluate
   -> pds-l1  coffee  state  success 0.30 +- 0.11  (3 seeds x 20 rollouts; ...)   ~21 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
-  python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (raysweep.py)
+  python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (common/raysweep.py)
   python 06_eval.py table                # results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py, trial_goals.py, bc_encoder.py
-(table1.py for `table`, videos.py for --video, raysweep.py for --backend ray); imported by 07.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, datagen/mimicgen.py, common/trial_goals.py, encoders/bc_encoder.py
+(paper/table1.py for `table`, paper/videos.py for --video, common/raysweep.py for --backend ray); imported by 07.
 """
 import contextlib
 import dataclasses
@@ -53,14 +53,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-import artifacts
-import bc_encoder
-import cli
-import mimicgen
+from common import artifacts
+from encoders import bc_encoder
+from common import cli
+from datagen import mimicgen
 import tasks
-import trial_goals
-import videos
-import vip
+from common import trial_goals
+from paper import videos
+from encoders import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -104,7 +104,7 @@ class Sweep(Args):
     policies: str = "all"
     """comma-separated policies, or all"""
     backend: str = "local"
-    """local (one cell after another) | ray (each cell a Ray task with max(--workers, --threads) CPUs; raysweep.py)"""
+    """local (one cell after another) | ray (each cell a Ray task with max(--workers, --threads) CPUs; common/raysweep.py)"""
     address: str = ""
     """--backend ray: the cluster's address (`ray start --head` prints it); empty: a local Ray instance"""
 
@@ -388,7 +388,7 @@ def generation_of(dataset, task):
 
 
 def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None, goals=None, gen=None):
-    """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (videos.py)."""
+    """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (paper/videos.py)."""
     # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
     goal_obs, draw = trial_goal(env, task, seed, i, expert_env, goals, gen)
     # restart from the same state and let the agent act
@@ -464,7 +464,7 @@ def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None
 
 
 def goal_code(generated=None):
-    """What a trial's goal depends on, hashed (trial_goals.py): a change to any of it is a new goal store.
+    """What a trial's goal depends on, hashed (common/trial_goals.py): a change to any of it is a new goal store.
     generated: (sources' fingerprint, options) of --goal-source generated, whose goals are a store of their own."""
     if generated is None:
         return trial_goals.code_digest([data.run_episode, data.Recorder, data.reset_to, trial_seed, initial_state,
@@ -583,19 +583,19 @@ def sweep(args):
     cells = [cli.narrow(Args, args, task=task, policy=policy, video=0)
              for task in [tasks.resolve(t) for t in args.tasks.split(",")] for policy in policies]
     if args.backend == "ray":          # the same cells, each evaluate() a Ray task: the same records
-        return importlib.import_module("raysweep").run([resolve_counts(c) for c in cells], args.address)
+        return importlib.import_module("common.raysweep").run([resolve_counts(c) for c in cells], args.address)
     for cell in cells:
         evaluate(cell)
 
 
 def table(args):
-    """Table I from the records (Markdown + heat-map PNG), its average rows and the claims: table1.py."""
-    return importlib.import_module("table1").table(args, sys.modules[__name__])
+    """Table I from the records (Markdown + heat-map PNG), its average rows and the claims: paper/table1.py."""
+    return importlib.import_module("paper.table1").table(args, sys.modules[__name__])
 
 
 def write_videos(args, ckpt):
     """--video N: N rollouts of a cell's checkpoint (trials (0, 0), (0, 1), ...) as MP4 files in results/videos,
-    each frame drawn by videos.py (the agentview, the plan's progress, the planner's subgoal decoded)."""
+    each frame drawn by paper/videos.py (the agentview, the plan's progress, the planner's subgoal decoded)."""
     import imageio
     Env, _ = tasks.get(args.task)
     agent = Agent(ckpt, sample=args.act_latent == "sample", dataset=args.dataset or None)  # --dataset, if given

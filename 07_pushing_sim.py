@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import artifacts
-import cli
-import mimicgen
+from common import artifacts
+from common import cli
+from datagen import mimicgen
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -64,7 +64,7 @@ class Args:
     demos: cli.Count = 20
     """demonstrations per task (Sec. V-F: 20)"""
     demos_from: str = "generated"
-    """how they are made: generated (MimicGen from teleop.py's 10 source demos) | scripted"""
+    """how they are made: generated (MimicGen from datagen/teleop.py's 10 source demos) | scripted"""
     trials: cli.Count = 20
     """test trials per policy and task (Sec. V-F: 20)"""
     steps: cli.Natural = 0

@@ -23,7 +23,7 @@ every task with 06's seeded rollouts. What the paper leaves open, and our choice
   task's windows uniformly, so a long task (Kitchen) weighs no more than a short one.
 - **One encoder, one normalisation.** The frames go through one frozen VIP encoder trained on
   the mixture's agentview frames (`--image-encoder bc`: one pretrained by behaviour cloning on
-  an equal share of every task's training frames, bc_encoder.py). The tasks' own encoders would
+  an equal share of every task's training frames, encoders/bc_encoder.py). The tasks' own encoders would
   tell the policy the task. The statistics are the mixture's, each task weighted equally, as it
   is sampled. Per-task statistics would need the task at test time, and the policy knows the
   task only through its observation and goal, as in the paper.
@@ -47,7 +47,7 @@ Run
   python 08_multitask.py sweep --policies all   # the ten cells, the paper's four first; resumes
   python 08_multitask.py table                # results/multitask/table.md from the records
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, 06_eval.py, vip.py, bc_encoder.py.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, 06_eval.py, encoders/vip.py, encoders/bc_encoder.py.
 """
 import csv
 import dataclasses
@@ -59,12 +59,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-import artifacts
-import bc_encoder
-import claims
-import cli
-import mimicgen
-import vip
+from common import artifacts
+from encoders import bc_encoder
+from paper import claims
+from common import cli
+from datagen import mimicgen
+from encoders import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -207,7 +207,7 @@ def make_mixture(args):
 
 def shared_weights(path, manifest, args):
     """The shared frozen encoder's FrameEncoder weights, trained once beside the manifest `path`: BC-pretrained
-    (bc_encoder.py) on BC_FRAMES random training frames of each task, or VIP (vip.py) on every agentview frame."""
+    (encoders/bc_encoder.py) on BC_FRAMES random training frames of each task, or VIP (encoders/vip.py) on every agentview frame."""
     def frames():   # read only when the VIP encoder has to be trained
         out = {}
         for task, m in manifest["members"].items():
@@ -391,7 +391,7 @@ def rows(by_policy, task_names, seeds=None):
 
 def multitask_claims(by_policy, task_names, seeds, label):
     """The paper's claims on the policies with every record (tasks x seeds): C1 and C2 as Table I's
-    (claims.py), and Sec. V-E's own finding, "PDS-v1 achieves the highest success rate". Markdown lines."""
+    (paper/claims.py), and Sec. V-E's own finding, "PDS-v1 achieves the highest success rate". Markdown lines."""
     done = {p: [recs[t] for t in task_names] for p, recs in by_policy.items()
             if all(len(recs.get(t, [])) >= seeds for t in task_names)}
     lines = claims.success_claims(label, done)
@@ -441,7 +441,7 @@ def table(args):
     text = "\n".join(out)
     artifacts.write_text(os.path.join(args.results, "multitask", "table.md"), text)
     if args.readme:
-        importlib.import_module("table1").into_markdown(args.readme, "<!-- multitask -->", text,
+        importlib.import_module("paper.table1").into_markdown(args.readme, "<!-- multitask -->", text,
                                                         end="<!-- /multitask -->")
     print(text)
     return text

@@ -26,7 +26,7 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-import cli  # noqa: E402
+from common import cli  # noqa: E402
 from tasks import UserError  # noqa: E402
 
 BEGIN = re.compile(r"^(\s*)# BEGIN SOLUTION \(assignment (\d+)\)\s*$")

@@ -22,8 +22,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import artifacts  # noqa: E402
-import mimicgen  # noqa: E402
+from common import artifacts  # noqa: E402
+from datagen import mimicgen  # noqa: E402
 import tasks  # noqa: E402
 
 SEVEN = ("coffee", "threading", "three_piece_assembly", "mug_cleanup", "hammer_cleanup", "kitchen",

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import mimicgen  # noqa: E402
+from datagen import mimicgen  # noqa: E402
 import tasks  # noqa: E402
 
 D = importlib.import_module("01_data")

@@ -10,7 +10,7 @@ Training steps (pds-l1 at the course scale, best of `rounds`, interleaved):
             VIP encoder's features, which cost the same as the BC-pretrained encoder's (same network)
   joint     the paper's image step, encoders trained jointly (image batch 16, GAN off as at course)
   multi     the multi-task step of 08_multitask.py at the course scale: features, l_t 7 x 64 wide
-  bc        one update of the BC pretraining of the course's frozen encoder (bc_encoder.py): once
+  bc        one update of the BC pretraining of the course's frozen encoder (encoders/bc_encoder.py): once
             per dataset, shared by its ten cells, like the labels
 Rollouts (each of `workers` processes one core, as 06_eval.py's, all at once):
   agent     an image env step with the features agent acting (render both cameras, encode, plan, act)
@@ -62,7 +62,7 @@ def train_step(args):
 
 def bc_update(dataset, demos=20):
     """A function doing one update of bc_encoder's pretraining (the course's settings) on `demos` demos."""
-    import bc_encoder
+    from encoders import bc_encoder
     cfg = T.at_scale("course", obs="image").bc
     got = bc_encoder.dataset_demos(dataset)
     a = bc_encoder.arrays({n: got[n] for n in list(got)[:demos]})

@@ -5,7 +5,7 @@ expert: how many attempts finish within the task's horizon, and how long the fin
 
 Attempt i of a task uses the seeds of source demo i (teleop.collect_sources: (0, i, SOURCE_TAG)), so
 the numbers describe the source files each operator would make. Nothing here is fitted: the pace was
-fitted on Square alone (`python teleop.py calibrate`). Writes results/calibration/operator_lengths.json.
+fitted on Square alone (`python -m datagen.teleop calibrate`). Writes results/calibration/operator_lengths.json.
 """
 import argparse
 import os
@@ -15,9 +15,9 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import artifacts  # noqa: E402
+from common import artifacts  # noqa: E402
 import tasks  # noqa: E402
-import teleop  # noqa: E402
+from datagen import teleop  # noqa: E402
 
 SEVEN = ("coffee", "threading", "three_piece_assembly", "mug_cleanup", "hammer_cleanup", "kitchen",
          "coffee_preparation")

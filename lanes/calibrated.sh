@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Diagnosis arm 2's fourth source on HammerCleanup: MimicGen's demos generated from 10 sources of the operator
-# model at the pace calibrated on Square (teleop.py --operator calibrated), goal and time-I at the course
+# model at the pace calibrated on Square (datagen/teleop.py --operator calibrated), goal and time-I at the course
 # scale; records in results/diagnosis. Usage: lanes/calibrated.sh [policy ...] (default: goal time-1; two
 # lanes may share the file, the second waits for it). Resumable: rerun to continue.
 set -euo pipefail
@@ -10,7 +10,7 @@ src=data/diag_calibrated_sources
 policies=("$@")
 [ ${#policies[@]} -gt 0 ] || policies=(goal time-1)
 if [ ! -f "$src/hammer_cleanup_generated.hdf5" ]; then
-  python teleop.py --task hammer_cleanup --n 10 --operator calibrated --out "$src/hammer_cleanup_source.hdf5"
+  python -m datagen.teleop --task hammer_cleanup --n 10 --operator calibrated --out "$src/hammer_cleanup_source.hdf5"
   python 01_data.py generate --task hammer_cleanup --n 100 --source "$src/hammer_cleanup_source.hdf5" \
     --out "$src/hammer_cleanup_generated.hdf5"
 fi

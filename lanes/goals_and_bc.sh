@@ -7,7 +7,7 @@ export OMP_NUM_THREADS=1 MUJOCO_GL=egl
 eval_cell() { python 06_eval.py --task hammer_cleanup --threads 1 --workers 1 --results results/diagnosis "$@"; }
 # arm 3: first the gap between the expert's trial goals and the training goals, then goals drawn by generation
 eval_cell --policy goal                                   # the baseline (and its stored trial goals)
-python diagnosis.py goal-gap --dataset data/hammer_cleanup.hdf5
+python -m paper.diagnosis goal-gap --dataset data/hammer_cleanup.hdf5
 for policy in goal time-1; do
   eval_cell --policy "$policy" --goal-source generated
 done

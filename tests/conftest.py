@@ -4,7 +4,7 @@ import sys
 import tempfile
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-# trial goals (trial_goals.py) go to a folder of the test session's own, not the repository's data/
+# trial goals (common/trial_goals.py) go to a folder of the test session's own, not the repository's data/
 os.environ.setdefault("PDS_GOALS", tempfile.mkdtemp(prefix="pds_goals_"))
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)

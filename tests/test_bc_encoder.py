@@ -1,10 +1,10 @@
-"""bc_encoder.py: the random shift against a direct construction, pretraining that learns where a
+"""encoders/bc_encoder.py: the random shift against a direct construction, pretraining that learns where a
 blob is from pixels alone, and the cache that is reused for the same data and settings only."""
 import numpy as np
 import pytest
 import torch
 
-import bc_encoder
+from encoders import bc_encoder
 
 
 def test_random_shift_is_an_edge_padded_crop_at_the_drawn_offsets():

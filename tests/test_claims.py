@@ -1,13 +1,13 @@
-"""claims.py: C1, C2 and C4 against hand-computed averages, seed stds, binomial errors and
+"""paper/claims.py: C1, C2 and C4 against hand-computed averages, seed stds, binomial errors and
 verdicts, and their place in `06_eval.py table`."""
 import importlib
 
 import numpy as np
 import pytest
 
-import artifacts
+from common import artifacts
 
-claims = importlib.import_module("claims")
+claims = importlib.import_module("paper.claims")
 evaluation = importlib.import_module("06_eval")
 
 

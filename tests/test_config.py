@@ -105,7 +105,7 @@ def test_each_paper_default_is_defined_in_exactly_one_place():
         got = {f.name: f.default for f in dataclasses.fields(mod.Args)}
         for k, v in defaults.items():
             assert same(tuple(got[k]) if isinstance(got[k], list) else got[k], v), (chapter, k, got[k], v)
-    files = sorted(glob.glob(os.path.join(ROOT, "0*.py")) + [os.path.join(ROOT, "vip.py")] + glob.glob(os.path.join(ROOT, "tasks", "*.py"))
+    files = sorted(glob.glob(os.path.join(ROOT, "0*.py")) + [os.path.join(ROOT, "encoders/vip.py")] + glob.glob(os.path.join(ROOT, "tasks", "*.py"))
                    + glob.glob(os.path.join(ROOT, "bench", "*.py")))
     found = places(files)
     copies = []

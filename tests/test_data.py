@@ -53,7 +53,7 @@ def test_layout_round_trip(data, tmp_path):
 def test_the_same_frames_make_the_same_file(data, tmp_path):
     """The store keys on a file's bytes, so writing the same episodes again must give the same file.
     Frames like a camera's (smooth, with a little noise) are what h5py's LZF filter wrote differently."""
-    import artifacts
+    from common import artifacts
     rng = np.random.default_rng(0)
     T, ramp = 20, np.add.outer(np.arange(84), np.arange(84))[None, :, :, None]           # (1, 84, 84, 1)
     frames = ((ramp + rng.integers(0, 4, (T, 84, 84, 3))) % 256).astype(np.uint8)        # (T, 84, 84, 3)
@@ -322,7 +322,7 @@ def test_a_killed_collection_resumes_with_its_finished_attempts_and_the_same_fil
 
 
 def test_a_journal_of_other_settings_is_discarded(tmp_path):
-    import artifacts
+    from common import artifacts
     j = artifacts.Journal(str(tmp_path / "j"), {"a": 1})
     assert j.run(lambda job: job * 2, (0, 21)) == 42 and j.run(lambda job: None, (0, 21)) == 42   # stored
     assert artifacts.Journal(str(tmp_path / "j"), {"a": 1}).found == 1
@@ -336,7 +336,7 @@ def test_an_image_file_made_from_a_state_file_is_that_episode_collected_with_cam
     the same episode collected with cameras (seed 0) but for a few pixels, its model XML the image env's,
     the env args saying so; no journal or partial file is left behind."""
     import tasks
-    import vip
+    from encoders import vip
     _, eps = coffee_file
     path = str(tmp_path / "coffee.hdf5")                        # demo_1 as a failed attempt, as generation keeps them
     data.write_dataset(path, [eps[0], {**eps[1], "success": False}], tasks.get("coffee")[0].env_args_static(), 0.0)

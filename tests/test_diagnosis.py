@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-import artifacts
+from common import artifacts
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -47,7 +47,7 @@ def test_at_step_joins_the_key_only_when_set_and_is_refused_where_nothing_is_kep
     args = evaluation.at_scale("course", task="coffee", policy="goal", dataset=coffee, results=str(tmp_path / "r"))
     outcome, key = evaluation.record_key(args, coffee)
     assert "at_step" not in outcome                                     # the committed records keep their keys
-    import cli, artifacts
+    from common import artifacts, cli
     before = cli.outcome(args, ("seeds", *evaluation.LATER))           # the key as it was before them
     assert key == cli.digest({**before, "dataset_fingerprint": artifacts.fingerprint(coffee)})
     at, key_at = evaluation.record_key(dataclasses.replace(args, at_step=2000), coffee)
@@ -99,7 +99,7 @@ def test_bc_rnn_reads_no_goal(coffee, tmp_path):
 @pytest.fixture(scope="module")
 def generated_run(coffee_file, tmp_path_factory):
     """Two Coffee demos generated from the two scripted ones (the sources beside them), and a goal run on them."""
-    mimicgen = importlib.import_module("mimicgen")
+    mimicgen = importlib.import_module("datagen.mimicgen")
     folder = tmp_path_factory.mktemp("gen")
     source = shutil.copy(coffee_file[0], str(folder / "coffee_source.hdf5"))
     path = str(folder / "coffee_generated.hdf5")
@@ -136,8 +136,8 @@ def test_a_generated_goal_is_the_same_with_one_or_two_workers(generated_run, cof
 
 def test_the_diagnosis_tables_count_by_hand(tmp_path):
     """Two horizons of goal, 3 seeds x 4 rollouts each, written by hand; every number recounted here."""
-    import artifacts
-    diagnosis = importlib.import_module("diagnosis")
+    from common import artifacts
+    diagnosis = importlib.import_module("paper.diagnosis")
     wins = {0: [[1, 0, 0, 0], [1, 1, 0, 0], [0, 0, 0, 0]], 1000: [[1, 1, 0, 0], [1, 1, 1, 0], [1, 0, 0, 0]]}
     for horizon, per_seed in wins.items():
         cap = horizon or 500
@@ -172,9 +172,9 @@ def test_the_diagnosis_tables_count_by_hand(tmp_path):
 
 def test_goal_gap_by_hand(tmp_path):
     """A trial goal equal to a training goal is at 0; one moved by d in a normalised unit is at d."""
-    import trial_goals
+    from common import trial_goals
     from test_subgoals import tiny_dataset
-    diagnosis = importlib.import_module("diagnosis")
+    diagnosis = importlib.import_module("paper.diagnosis")
     path = tiny_dataset(data, str(tmp_path / "t.hdf5"), n=10)
     keys = ["robot0_eef_pos", "object"]
     train, valid = data.load_demos(path, keys, "train"), data.load_demos(path, keys, "valid")
@@ -200,7 +200,7 @@ def test_goal_gap_by_hand(tmp_path):
 
 
 def test_demo_lengths_are_the_files_own(coffee_file, tmp_path):
-    diagnosis = importlib.import_module("diagnosis")
+    diagnosis = importlib.import_module("paper.diagnosis")
     path, eps = coffee_file
     T = np.array([len(e["actions"]) for e in eps])
     known = diagnosis.write_lengths(diagnosis.Lengths(dataset=path, out=str(tmp_path)))

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-import artifacts
-import claims
+from common import artifacts
+from paper import claims
 
 from conftest import ROOT
 
@@ -333,7 +333,7 @@ def test_stored_goals_are_the_computed_ones(tiny_run, data, tmp_path, monkeypatc
     """trial_goals.Store: a trial's goal comes back from the store bitwise, with no expert run, and a
     rollout from a stored goal is the same rollout; a damaged file is recomputed; other code, another folder."""
     import tasks
-    import trial_goals
+    from common import trial_goals
     Env, _ = tasks.get("coffee")
     store = trial_goals.Store("coffee", evaluation.goal_code(), root=str(tmp_path))
     direct, d0 = evaluation.trial_goal(Env(), "coffee", 0, 1)
@@ -368,7 +368,7 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
         np.testing.assert_allclose(fast[k], slow[k], atol=1e-9, err_msg=k)
     assert plain.horizon == Env.horizon_default
     # a goal stored by a state cell's trial, rendered for an image cell: the unrendered path's goal, bit for bit
-    import trial_goals
+    from common import trial_goals
     store = trial_goals.Store("coffee", evaluation.goal_code(), root=str(tmp_path))
     evaluation.trial_goal(plain, "coffee", 0, 1, goals=store)
     stored, d_stored = evaluation.trial_goal(env, "coffee", 0, 1, goals=store)

@@ -1,4 +1,4 @@
-"""mimicgen.py: the object-centric pose transform against hand-built rigid motions and a round
+"""datagen/mimicgen.py: the object-centric pose transform against hand-built rigid motions and a round
 trip; interpolation; MimicGen's segmentation on hand-made signals."""
 import json
 import os
@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-import artifacts
-import mimicgen
+from common import artifacts
+from datagen import mimicgen
 
 
 def rot_z(a):

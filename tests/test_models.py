@@ -11,8 +11,8 @@ import pytest
 import torch
 import torch.distributions as td
 
-import bc_encoder
-import cli
+from encoders import bc_encoder
+from common import cli
 
 from conftest import ROOT
 
@@ -276,7 +276,7 @@ def test_frozen_features_equal_the_encoder_on_fresh_frames_and_a_run_acts_on_the
     frame alone, camera by camera; a 3-step run trains on them with a state-sized batch, keeps the
     encoder in its checkpoint, and its Agent encodes a fresh observation's frames to the cached row;
     the goal baseline works the same way."""
-    subgoals, vip = importlib.import_module("02_subgoals"), importlib.import_module("vip")
+    subgoals, vip = importlib.import_module("02_subgoals"), importlib.import_module("encoders.vip")
     path = str(tmp_path / "img.hdf5")
     eps = synthetic_image_file(data, path)
     frozen = dict(task="coffee", obs="image", dataset=path, steps=3, log_every=1, subgoals={"vip_steps": 3},
@@ -356,7 +356,7 @@ def test_fig4_inversion_decoder_and_panels(data, tmp_path, monkeypatch):
     """Fig. 4(a)'s parts on synthetic frames: the inversion decoder learns (its error on the training
     frames falls), reads only the agentview half of a features vector, and a row shows the labelled
     real subgoal frame, its inversion and the planner's decoded prediction for each subgoal."""
-    fig4, vip = importlib.import_module("fig4"), importlib.import_module("vip")
+    fig4, vip = importlib.import_module("paper.fig4"), importlib.import_module("encoders.vip")
     path = str(tmp_path / "img.hdf5")
     eps = synthetic_image_file(data, path)
     run = str(tmp_path / "pds")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-import artifacts
-import bc_encoder
+from common import artifacts
+from encoders import bc_encoder
 
 multi = importlib.import_module("08_multitask")
 training, evaluation, vip = multi.training, multi.evaluation, multi.vip

@@ -17,8 +17,8 @@ import h5py
 import pytest
 import torch
 
-import artifacts
-import cli
+from common import artifacts
+from common import cli
 from conftest import ROOT
 from test_subgoals import tiny_dataset
 

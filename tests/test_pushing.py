@@ -5,7 +5,7 @@ import importlib
 import os
 import pytest
 
-import artifacts
+from common import artifacts
 
 pushing = importlib.import_module("07_pushing_sim")
 evaluation = importlib.import_module("06_eval")
@@ -129,7 +129,7 @@ def test_table_columns_from_hand_written_records(tmp_path):
 
 
 def test_missing_demos_are_generated_by_default_and_collected_on_request(tmp_path, monkeypatch):
-    import mimicgen
+    from datagen import mimicgen
     made = []
     fake = lambda kind: lambda a, exist_ok=False: made.append((kind, a.task, a.n, a.valid_frac, a.out)) or a.out
     monkeypatch.setattr(mimicgen, "generate", fake("generated"))

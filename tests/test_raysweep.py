@@ -1,4 +1,4 @@
-"""raysweep.py: a sweep on Ray writes the records the local backend writes (2 cells, 20 training
+"""common/raysweep.py: a sweep on Ray writes the records the local backend writes (2 cells, 20 training
 steps, 2 rollouts), and names what to install when Ray is missing. Needs Ray
 (requirements-ray.txt, which CI installs); skipped without it."""
 import dataclasses
@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-import artifacts
+from common import artifacts
 from tasks import UserError
 
 evaluation = importlib.import_module("06_eval")
@@ -51,4 +51,4 @@ def test_unknown_backend_and_missing_ray_say_what_to_do(monkeypatch):
         evaluation.sweep(args)
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     with pytest.raises(UserError, match="pip install -r requirements-ray.txt"):
-        importlib.import_module("raysweep").run([args])
+        importlib.import_module("common.raysweep").run([args])

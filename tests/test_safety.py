@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import torch
 
-import artifacts
-import cli
+from common import artifacts
+from common import cli
 from conftest import ROOT
 from test_subgoals import tiny_dataset
 

@@ -1,11 +1,11 @@
-"""teleop.py: the teleoperator model against hand-computed action streams, on a stand-in
+"""datagen/teleop.py: the teleoperator model against hand-computed action streams, on a stand-in
 expert (its phases and actions written out), and one real source demo."""
 import dataclasses
 
 import numpy as np
 import pytest
 
-import teleop
+from datagen import teleop
 
 
 class Scripted:

@@ -3,7 +3,7 @@
 The paper trains each image policy's frame encoder jointly with its planner and policy
 (Sec. IV-B). On a 2-core CPU that costs seconds a step, so the course scale freezes one
 encoder per dataset and trains every policy on its cached per-frame features (05's features
-mode). The course default freezes the dataset's VIP embedder (vip.py), trained on the
+mode). The course default freezes the dataset's VIP embedder (encoders/vip.py), trained on the
 agentview frames with VIP's temporal-distance objective: the hand camera's frames go through
 an encoder that never saw one, and nothing in its objective is about control. On its features
 the goal-conditioned Coffee image policy grasps the pod and never inserts it (time-I does).
@@ -11,7 +11,7 @@ the goal-conditioned Coffee image policy grasps the pod and never inserts it (ti
 This file is the alternative, `--image-encoder bc`: a frozen encoder whose training signal is
 about control. It did not do better where it was measured (docs/models.md, "Which frozen
 encoder"), so it is an option, not the default. It is the same
-FrameEncoder (vip.py's four stride-2 convolutions), applied to both cameras as 03's
+FrameEncoder (encoders/vip.py's four stride-2 convolutions), applied to both cameras as 03's
 CameraEncoder applies it, with a small head that reads [both cameras' features, proprio]
 and regresses the demonstrated action (mean squared error), on random-shift augmented frames
 (pad 4, crop 84, as DrQ and robomimic's crop randomiser do). It sees what the paper's joint
@@ -29,7 +29,7 @@ Sections
   3. Training, cached beside the dataset (`<stem>.bc.pt`, keyed by the data and the settings)
   4. The features mode's frozen encoder and features, of either kind (bc, or VIP's: `--image-encoder frozen`)
 
-Imports 01_data.py, 04_policy.py, vip.py; imported by 05_train.py and 08_multitask.py.
+Imports 01_data.py, 04_policy.py, encoders/vip.py; imported by 05_train.py and 08_multitask.py.
 """
 import importlib
 import os
@@ -41,8 +41,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 from tqdm import tqdm
 
-import artifacts
-import vip
+from common import artifacts
+from encoders import vip
 
 data = importlib.import_module("01_data")
 PROPRIO_KEYS = importlib.import_module("04_policy").PROPRIO_KEYS     # what the policy reads beside the frames

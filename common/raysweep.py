@@ -53,7 +53,7 @@ def run(cells, address=""):
         import ray
     except ImportError:
         raise UserError("--backend ray needs Ray: `pip install -r requirements-ray.txt` (or use --backend local).")
-    code, cwd = os.path.dirname(os.path.abspath(__file__)), os.path.abspath(os.getcwd())
+    code, cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__))), os.path.abspath(os.getcwd())   # the checkout
     env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
            "TQDM_DISABLE": "1"}           # many cells' bars would interleave: one bar over the cells instead
     local = {} if address else {"include_dashboard": False, "object_store_memory": 256 * 2 ** 20}

@@ -1,6 +1,6 @@
 """Episodes in worker processes: in attempt order whatever the worker count, and resumable.
 
-01_data.py's `collect`, mimicgen.py's `generate` and teleop.py's source demos all make a dataset
+01_data.py's `collect`, datagen/mimicgen.py's `generate` and datagen/teleop.py's source demos all make a dataset
 the same way: attempt i (its seed made from i alone) runs in one of `workers` processes, the
 results are taken in attempt order, successes are counted until enough have succeeded, and the
 episodes stream into the file's writer. Each finished attempt is also kept in a journal beside
@@ -8,7 +8,7 @@ the output (artifacts.Journal), so that a run that is killed resumes with the at
 finished. An image dataset takes about 40 minutes per task on one core here, and a session can
 end at any time. The resumed file is the same, byte for byte (tests/test_data.py).
 
-Imports artifacts.py, trial_goals.py (the code digest) and mimicgen.py; imported by 01_data.py.
+Imports common/artifacts.py, common/trial_goals.py (the code digest) and datagen/mimicgen.py; imported by 01_data.py.
 """
 import functools
 import importlib
@@ -17,9 +17,9 @@ import sys
 
 from tqdm import tqdm
 
-import artifacts
-import mimicgen
-import trial_goals
+from common import artifacts
+from datagen import mimicgen
+from common import trial_goals
 
 
 def _plain(worker, item):

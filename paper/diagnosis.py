@@ -1,5 +1,5 @@
 """The HammerCleanup diagnosis (docs/diagnosis.md): why Table I's rows sit below the paper's, in arms that
-each change one thing against the course protocol. `python diagnosis.py` reads the records under
+each change one thing against the course protocol. `python -m paper.diagnosis` reads the records under
 results/diagnosis/cells (06_eval.py writes them; lanes/*.sh run the arms) and puts one Markdown table per
 arm into docs/diagnosis.md, and the plots where a curve says more beside it.
 
@@ -17,7 +17,7 @@ baseline's row is in every table.
 Each row: success mean ± std over evaluation seeds, the binomial standard error over all its rollouts,
 and the timeouts: the failures that ran the whole horizon, and how far along the plan they had got.
 
-Imports artifacts.py, cli.py, table1.py (into_markdown), tasks/, trial_goals.py, 05_train.py and 06_eval.py.
+Imports common/artifacts.py, common/cli.py, paper/table1.py (into_markdown), tasks/, common/trial_goals.py, 05_train.py and 06_eval.py.
 """
 import collections
 import glob
@@ -27,11 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import artifacts
-import cli
-import table1
+from common import artifacts
+from common import cli
+from paper import table1
 import tasks
-import trial_goals
+from common import trial_goals
 
 training = importlib.import_module("05_train")
 evaluation = importlib.import_module("06_eval")
@@ -66,7 +66,7 @@ class GoalGap:
     dataset: str = "data/hammer_cleanup.hdf5"
     """the training data"""
     goals: str = ""
-    """a folder of stored trial goals (default: the expert's goal store of the task, trial_goals.py)"""
+    """a folder of stored trial goals (default: the expert's goal store of the task, common/trial_goals.py)"""
     out: str = "results/diagnosis"
     """where goal_gap.json goes"""
 

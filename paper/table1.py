@@ -4,20 +4,20 @@ A row per task, observation, scale and settings, as "success mean ± std over se
 paper's marks (bold best, "(worst)"), and the expert's success per row; under each task's rows the
 paper's own (PAPER_TABLE1, MimicGen data, its marks over the same columns). An average row per
 modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
-column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py), and how far
+column has, else n/a. Then the claims C1, C2 and C4 for each average row (paper/claims.py), and how far
 along the language plan the rollouts got (`reach_table`, for the records that count it). Written to
 results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
 meaning, their summaries) is 06_eval.py's; `ev` below is that module.
 
-Imports artifacts.py, claims.py, cli.py; imported by 06_eval.py when it makes the table.
+Imports common/artifacts.py, paper/claims.py, common/cli.py; imported by 06_eval.py when it makes the table.
 """
 import os
 
 import numpy as np
 
-import artifacts
-import claims
-import cli
+from common import artifacts
+from paper import claims
+from common import cli
 
 
 # Table I of the paper (MimicGen D0 data, 1000 demos, 5 seeds x 100 rollouts): (mean, std) per policy,
@@ -76,7 +76,7 @@ def table(args, ev):
     groups, settings = ({r: d[r] for r in keep} for d in (groups, settings))
     tags = claims.variant_tags(settings)
     name = lambda t, o, sc, v: (f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
-                                + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # mimicgen.py
+                                + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # datagen/mimicgen.py
                                    and settings[(t, o, sc, v)]["data"] == "generated"
                                    and "sources" not in settings[(t, o, sc, v)] else ""))
     cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
@@ -99,7 +99,7 @@ def table(args, ev):
             lines += [x for x in [paper_row(row[0], row[1], cols, ev.subgoals.POLICIES)] if x]
     averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
     avg_tags = claims.variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
-    said = ["Claims (claims.py), for each average row (C4 on all of its rows' rollouts):"]
+    said = ["Claims (paper/claims.py), for each average row (C4 on all of its rows' rollouts):"]
     for obs, scale, proto in averages:
         members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
         present = [j for j in range(len(cols)) if np.isfinite(grid[members, j]).any()]

@@ -21,7 +21,7 @@ Sections
   3. Training and loading (cached), embedding
   4. Frozen per-frame features of both cameras (cached)
 
-Imports 01_data.py, trial_goals.py (a code digest); imported by 02_subgoals.py (and through it by 03_cvae.py
+Imports 01_data.py, common/trial_goals.py (a code digest); imported by 02_subgoals.py (and through it by 03_cvae.py
 and 05_train.py).
 """
 import functools
@@ -38,8 +38,8 @@ import torch
 import torch.nn as nn
 from tqdm import tqdm
 
-import artifacts
-import trial_goals
+from common import artifacts
+from common import trial_goals
 
 data = importlib.import_module("01_data")
 CAMERA = "agentview_image"        # the camera UVD and VIP see (Sec. IV-A: visual subgoals)

@@ -120,7 +120,7 @@ def write_once(path, write, overwrite=False, exist_ok=False):
 
 
 # What the project builds beside a dataset <stem>.hdf5, by the exact name after <stem>: 02's subgoal labels and
-# plots, vip.py's frames, weights and features, bc_encoder.py's weights and features, fig4.py's inversion
+# plots, encoders/vip.py's frames, weights and features, encoders/bc_encoder.py's weights and features, paper/fig4.py's inversion
 # decoder, 08's features through a mixture's shared encoder (its manifest's stem starts with "multi").
 BESIDE = re.compile(r"\.(subgoals\.hdf5|frames\.hdf5|vip\.pt|features\.hdf5|bc\.pt|bc\.features\.hdf5|variance\.png"
                     r"|timeline_demo_\d+\.png|inverse\.pt|multi\w*(\.bc)?\.features\.hdf5)")

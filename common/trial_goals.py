@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 import robosuite
 
-ROOT = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # the checkout
 
 
 def code_digest(functions, constants):

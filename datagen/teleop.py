@@ -20,11 +20,11 @@ holds both operators, and no downstream result tunes either:
   drift with a 0.5 s time constant on the six arm dimensions, which the feedback corrects.
 
 Run
-  python teleop.py --task coffee --n 10                       # -> data/coffee_source.hdf5, MimicGen's sources
-  python teleop.py --task coffee --n 10 --operator fixed      # the same person at the pace first fixed
-  python teleop.py calibrate                                  # the fit: ~10 min on 2 cores
+  python -m datagen.teleop --task coffee --n 10                       # -> data/coffee_source.hdf5, MimicGen's sources
+  python -m datagen.teleop --task coffee --n 10 --operator fixed      # the same person at the pace first fixed
+  python -m datagen.teleop calibrate                                  # the fit: ~10 min on 2 cores
 
-Imports 01_data.py and tasks/; imported by mimicgen.py (`generate` makes its default source
+Imports 01_data.py and tasks/; imported by datagen/mimicgen.py (`generate` makes its default source
 file with it).
 """
 import dataclasses
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import cli
+from common import cli
 from tasks import UserError
 
 SOURCE_TAG = 3571        # keeps source-demo draws apart from collection's, generation's and evaluation's
@@ -66,7 +66,7 @@ class Operator:
 
 FIXED = Operator()     # as first fixed, from what is known of people, before any measurement
 # The pace fitted once, on Square alone, to robomimic's proficient-human Square demos (30,154 frames over
-# 200 demos: 150.8 steps); `python teleop.py calibrate` measures it (docs/mimicgen.md, "Calibrating").
+# 200 demos: 150.8 steps); `python -m datagen.teleop calibrate` measures it (docs/mimicgen.md, "Calibrating").
 SQUARE_PACE = 2.359   # results/calibration/square_pace.json: 2.3591, rounded
 OPERATORS = {"fixed": FIXED, "calibrated": FIXED.at_pace(SQUARE_PACE)}
 OPERATOR = OPERATORS["calibrated"]   # the default source demos' operator (every default file since its fit)
@@ -260,7 +260,7 @@ def calibrate(args):
     result = {"task": task, "target": args.target, "episodes": args.episodes, "seed": args.seed, "grid": rows,
               "pace": fit, "at_fit": {"success": rate, "length": mean, "std": std},
               "operator": dataclasses.asdict(FIXED.at_pace(fit))}
-    importlib.import_module("artifacts").write_json(args.out, result)
+    importlib.import_module("common.artifacts").write_json(args.out, result)
     return result
 
 

@@ -26,7 +26,7 @@ Sections
 Run
   python 01_data.py generate --task coffee --source data/coffee_source.hdf5 --n 100 --workers 2
 
-Imports numpy, scipy, tasks/ and teleop.py at the top, 01_data.py when it runs; 01_data.py
+Imports numpy, scipy, tasks/ and datagen/teleop.py at the top, 01_data.py when it runs; 01_data.py
 imports it (it records datagen_info and runs `generate`).
 """
 import importlib
@@ -38,10 +38,10 @@ from typing import Literal, Optional
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-import artifacts
-import cli
+from common import artifacts
+from common import cli
 import tasks
-import teleop
+from datagen import teleop
 
 
 # ============================================================================ 1. Poses
@@ -191,7 +191,7 @@ SUBTASKS = {
 # pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at random, and 1-3 with the push
 # carried in the box's frame (docs/mimicgen.md).
 SELECTION = {"square": "nearest", "push1": "nearest", "push2": "nearest"}
-# Default source demos: 10 of teleop.py's operator model at the pace calibrated on Square. A file
+# Default source demos: 10 of datagen/teleop.py's operator model at the pace calibrated on Square. A file
 # generated from calibrated sources names them (`source_operator` in its record). Files generated
 # before the calibration name none: their sources were the fixed operator's, except on the two long
 # tasks, where it finished none of its attempts within the 800-step horizon and 10 of the scripted
@@ -302,7 +302,7 @@ def select_source(sources, bounds, i, subtask, cur_object, rng, strategy="random
 
 def generate_episode(env, task, sources, seed, noise=0.05, interpolation_steps=5, selection="random",
                      per_subtask=False, images=False):
-    """One MimicGen attempt in a new scene (mimicgen.py's docstring; docs/mimicgen.md).
+    """One MimicGen attempt in a new scene (datagen/mimicgen.py's docstring; docs/mimicgen.md).
 
     For each subtask: draw the segment ends (term signal + offset) of every source, pick a
     source, carry its segment's target poses into the reference object's pose now, bridge to it
@@ -358,7 +358,7 @@ class Args:
     task: str = "coffee"
     """task name (docs/names.md)"""
     source: str = ""
-    """robomimic-layout file of source demos (default <task>_source.hdf5 beside --out, made by teleop.py if missing)"""
+    """robomimic-layout file of source demos (default <task>_source.hdf5 beside --out, made by datagen/teleop.py if missing)"""
     n: cli.Count = 100
     """successful demos to generate"""
     workers: cli.Count = 1
@@ -412,7 +412,7 @@ def generate(args, exist_ok=False):
         raise data.UserError(f"task {task!r} has no MimicGen task spec; choose one of: {', '.join(SUBTASKS)}.")
     out = args.out or os.path.join("data", f"{task}_generated{'_image' if args.images else ''}.hdf5")
     source = args.source or os.path.join(os.path.dirname(out), f"{task}_source.hdf5")    # beside the output
-    if not args.source and not os.path.exists(source):      # the default source: 10 demos of teleop.py's operator
+    if not args.source and not os.path.exists(source):      # the default source: 10 demos of datagen/teleop.py's operator
         make_sources(task, source, args.workers)
     names = [s["name"] for s in load_sources(source, task)]        # a bad source fails here, not in a worker
     opts = {k: getattr(args, k) for k in ("noise", "interpolation_steps", "selection", "per_subtask", "images",
@@ -456,7 +456,7 @@ def make(demos_from, frames_from=None, **fields):
     out = fields["out"]
     if frames_from:
         print(f"{out} is missing: rendering both cameras at the stored states of {frames_from} (its episodes)")
-        return importlib.import_module("vip").add_frames(frames_from, out, workers=fields.get("workers", 2))
+        return importlib.import_module("encoders.vip").add_frames(frames_from, out, workers=fields.get("workers", 2))
     print(f"{out} is missing: {'generating' if demos_from == 'generated' else 'collecting'} {fields['n']} demos")
     run, Make = (generate, Args) if demos_from == "generated" else (_data().collect, _data().Args)
     return run(Make(**fields), exist_ok=True)

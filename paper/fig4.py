@@ -1,7 +1,7 @@
 """Fig. 4(a) in simulation: each definition's predicted subgoal for one state, as an image, next to
 the real future frame it stands for (paper Fig. 4(a), Sec. V-B).
 
-    python fig4.py --task coffee [--demo 0] [--at 0.3]   # -> docs/fig4a_coffee.png
+    python -m paper.fig4 --task coffee [--demo 0] [--at 0.3]   # -> docs/fig4a_coffee.png
 
 The course image planners (05_train.py, `--image-encoder frozen`) predict a subgoal's frozen VIP
 features, not its pixels (docs/models.md). To see a prediction, this file learns the way back:
@@ -20,7 +20,7 @@ prediction passes through a second, separately trained network, whose own blur t
 column shows. A definition whose run is missing is trained first (`06_eval.py` would train
 the same run).
 
-Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 05_train.py, 06_eval.py, vip.py.
+Imports 01_data.py, 02_subgoals.py, 03_cvae.py, 05_train.py, 06_eval.py, encoders/vip.py.
 """
 import importlib
 import os
@@ -30,11 +30,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-import artifacts
-import bc_encoder
-import cli
+from common import artifacts
+from encoders import bc_encoder
+from common import cli
 import tasks
-import vip
+from encoders import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")

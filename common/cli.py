@@ -14,7 +14,7 @@ boundary checks.
   checkpoint's dict), `outcome` (the fields that can change a result, for keys and checks),
   `digest` (their short hash), `narrow` (one configuration class from another).
 
-Imports tasks/ (its UserError) and artifacts.py (no_space); imported by 01_data.py and later chapters.
+Imports tasks/ (its UserError) and common/artifacts.py (no_space); imported by 01_data.py and later chapters.
 """
 import dataclasses
 import errno
@@ -28,7 +28,7 @@ from typing import Annotated
 
 import tyro
 
-import artifacts
+from common import artifacts
 from tasks import UserError
 
 
@@ -90,7 +90,7 @@ def outcome(args, drop=()):
     if getattr(args, "obs", None) == "state":
         skip.add("image_encoder")      # how frames are encoded is no part of a state run (05's --image-encoder)
     if getattr(args, "image_encoder", "bc") != "bc" or getattr(args, "obs", None) == "state":
-        skip.add("bc")                 # the BC-pretrained encoder's settings (bc_encoder.py) matter to it only
+        skip.add("bc")                 # the BC-pretrained encoder's settings (encoders/bc_encoder.py) matter to it only
     out = {}
     for k, v in dataclasses.asdict(args).items():
         if k not in skip:
