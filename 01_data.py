@@ -16,10 +16,11 @@ Sections
 Run
   python 01_data.py collect --task coffee --n 20 --workers 2   # ~25 s on 2 cores -> data/coffee.hdf5
   python 01_data.py collect --task coffee --n 20 --images      # + 84x84 agentview / wrist frames, ~4 min
-  python 01_data.py generate --task coffee --source data/coffee_source.hdf5 --n 100   # datagen/mimicgen.py
+  python -m datagen.mimicgen --task coffee --source data/coffee_source.hdf5 --n 100   # MimicGen's generation
   python 01_data.py info data/coffee.hdf5                     # demos, lengths, keys, masks, checks
 
-Imports tasks/ (its UserError, re-exported) and datagen/mimicgen.py; imported by every later chapter as `data`.
+Imports tasks/ (its UserError, re-exported), datagen/poses.py and datagen/workers.py; imported by every later
+chapter as `data`, and by datagen/mimicgen.py and datagen/teleop.py, which generate in its layout.
 """
 import glob
 import json
@@ -33,7 +34,7 @@ import numpy as np
 
 from common import artifacts
 from common import cli
-from datagen import mimicgen
+from datagen import poses   # MimicGen's datagen_info, recorded at every step
 import tasks
 from datagen.workers import attempts   # episodes in worker processes, in order, resumable
 from tasks import UserError
@@ -315,7 +316,7 @@ class Recorder:
             rec[k].append(np.array(self.obs[k]))
         rec["states"].append(env.sim.get_state().flatten())
         rec["signals"].append(env.plan_signals())           # signals[t] is about s_t
-        rec["datagen"].append(mimicgen.datagen_info(env, a))
+        rec["datagen"].append(poses.datagen_info(env, a))
         self.obs, r, self.done, info = env.step(a)
         rec["actions"].append(a)
         rec["rewards"].append(r)
@@ -328,7 +329,7 @@ class Recorder:
                 "actions": np.array(rec["actions"], np.float32).reshape(T, 7), "states": np.array(rec["states"]),
                 "rewards": np.array(rec["rewards"], np.float32), "dones": np.eye(1, T, T - 1, dtype=np.int64)[0],
                 "signals": {k: np.array([r[k] for r in rec["signals"]], np.int64) for k in env.plan_signals()},
-                "datagen": mimicgen.stack(rec["datagen"]) if T else {}, "model_file": env.sim.model.get_xml(),
+                "datagen": poses.stack(rec["datagen"]) if T else {}, "model_file": env.sim.model.get_xml(),
                 "success": self.success, "plan": [[s.name, s.text] for s in env.plan()], **extra}
 
 
@@ -512,10 +513,8 @@ def info(path):
 
 
 def main(args):
-    if isinstance(args, mimicgen.Args):
-        return mimicgen.generate(args)
     return info(args.file) if isinstance(args, Info) else collect(args)
 
 
 if __name__ == "__main__":
-    cli.run(main, {"collect": Args, "generate": mimicgen.Args, "info": Info}, default="collect")
+    cli.run(main, {"collect": Args, "info": Info}, default="collect")

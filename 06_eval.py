@@ -368,7 +368,7 @@ def generated_final(runner, task, seed, i, gen):
     episode = lambda draw: mimicgen.generate_episode(runner, task, sources, trial_seed(seed, i, draw),
                                                      images=runner.use_camera_obs, **opts)
     return first_success(runner, seed, i, episode, GEN_DRAWS, "MimicGen",
-                         "check the task's generation with `01_data.py generate`")
+                         "check the task's generation with `python -m datagen.mimicgen`")
 
 
 def generation_of(dataset, task):

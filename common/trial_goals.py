@@ -31,11 +31,12 @@ import robosuite
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # the checkout
 
 
-def code_digest(functions, constants):
-    """A short hash of the code and versions the expert's goals depend on: every task file, the
-    given functions' and classes' source, the constants, robosuite's and mujoco's versions."""
+def code_digest(functions, constants, files=()):
+    """A short hash of the code and versions a result depends on: every task file, the given files
+    (relative to the checkout), the given functions' and classes' source, the constants,
+    robosuite's and mujoco's versions."""
     h = hashlib.sha256(f"robosuite {robosuite.__version__} mujoco {mujoco.__version__} {constants!r}".encode())
-    for path in sorted(glob.glob(os.path.join(ROOT, "tasks", "*.py"))):
+    for path in sorted(glob.glob(os.path.join(ROOT, "tasks", "*.py"))) + [os.path.join(ROOT, f) for f in files]:
         with open(path, "rb") as f:
             h.update(f.read())
     for fn in functions:

@@ -1,239 +1,51 @@
-"""MimicGen's data generation (Mandlekar et al., CoRL 2023), the pieces it is built from.
+"""MimicGen's data generation (Mandlekar et al., CoRL 2023): many demos from about 10 sources.
 
 MimicGen makes its 1000-demo datasets (the paper's, Sec. V-A) from about 10 source demos.
 Each source demo is split into object-centric subtask segments at its subtask termination
 signals; for a new scene, each subtask replays a source segment whose end-effector target
-poses are carried into the new pose of the subtask's reference object,
-
-    T_W_C' = T_W_O' . (T_W_O)^-1 . T_W_C        (C: eef, O: object in the source, O': now)
-
-with a linear interpolation from where the robot is to the segment's first pose, action
-noise, and the source's gripper actions; an episode that fails is discarded.
-
-Sections 1-3 are pure functions, each tested against an independent computation
-(tests/test_mimicgen.py); 4-6 run them in the simulator (docs/mimicgen.md).
+poses are carried into the new pose of the subtask's reference object (datagen/poses.py), with
+a linear interpolation from where the robot is to the segment's first pose, action noise, and
+the source's gripper actions; an episode that fails is discarded (docs/mimicgen.md).
 
 Sections
-  1. Poses: 4x4 homogeneous transforms from positions and xyzw quaternions
-  2. The object-centric transform of a segment, interpolation between poses, and target
-     poses <-> OSC_POSE delta actions
-  3. Segmentation of a source demo at its subtask termination signals
-  4. datagen_info: what MimicGen records at every step, and the task specs (subtasks and
-     their reference objects, from MimicGen's task configs)
-  5. Generation of one episode
-  6. `python 01_data.py generate`: many episodes in worker processes -> one file
+  1. Source demos: read (their datagen_info, recomputed by replay where a file lacks it)
+  2. Generation of one episode
+  3. `generate`: many episodes in worker processes -> one file; the default sources and files
 
 Run
-  python 01_data.py generate --task coffee --source data/coffee_source.hdf5 --n 100 --workers 2
+  python -m datagen.mimicgen --task coffee --n 100 --workers 2     # -> data/coffee_generated.hdf5
+  python -m datagen.mimicgen --task coffee --source my_demos.hdf5 --n 100
 
-Imports numpy, scipy, tasks/ and datagen/teleop.py at the top, 01_data.py when it runs; 01_data.py
-imports it (it records datagen_info and runs `generate`).
+Imports 01_data.py (the layout it reads and writes), datagen/poses.py, datagen/teleop.py (the default
+sources) and encoders/vip.py (frames for an image file); imported by 05_train.py and later chapters.
 """
 import importlib
 import json
 import os
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from common import artifacts
 from common import cli
 import tasks
 from datagen import teleop
+from datagen.poses import (  # noqa: F401 (the pieces generation is built from, named here as MimicGen names them)
+    OBJECTS, OSC_MAX_DPOS, OSC_MAX_DROT, SCRIPTED_SOURCES, SELECTION, SUBTASKS, Subtask, body_pose, datagen_info,
+    delta_action, eef_pose, interpolate, inverse, pose, segments, stack, subtask_ends, target_pose, transform_segment)
+from encoders import vip
+
+data = importlib.import_module("01_data")
 
 
-# ============================================================================ 1. Poses
-def pose(pos, quat_xyzw):
-    """(..., 3) positions and (..., 4) xyzw quaternions (robosuite's order) -> (..., 4, 4) poses."""
-    pos, quat = np.asarray(pos, float), np.asarray(quat_xyzw, float)
-    T = np.zeros(pos.shape[:-1] + (4, 4))
-    T[..., :3, :3] = Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(pos.shape[:-1] + (3, 3))
-    T[..., :3, 3] = pos
-    T[..., 3, 3] = 1.0
-    return T
-
-
-def inverse(T):
-    """The inverse of rigid transforms (..., 4, 4): [R^T, -R^T p]."""
-    T = np.asarray(T, float)
-    out = np.zeros_like(T)
-    R_t = np.swapaxes(T[..., :3, :3], -1, -2)
-    out[..., :3, :3] = R_t
-    out[..., :3, 3] = -(R_t @ T[..., :3, 3:])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
-
-
-# ============================================================================ 2. Transform and interpolation
-def transform_segment(eef_poses, object_src, object_new):
-    # MimicGen: T_W_C' = T_W_O' (T_W_O)^-1 T_W_C for every target pose C of the source segment
-    return object_new @ inverse(object_src) @ np.asarray(eef_poses, float)          # (N, 4, 4)
-
-
-def interpolate(T_from, T_to, steps):
-    """`steps` poses from T_from (excluded) to T_to (included): positions linear, rotations by
-    slerp, as MimicGen's linear interpolation between segments (its default: 5 steps)."""
-    s = np.arange(1, steps + 1) / steps                                             # (steps,)
-    pos = (1 - s)[:, None] * T_from[:3, 3] + s[:, None] * T_to[:3, 3]
-    rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_from[:3, :3], T_to[:3, :3]])))(s)
-    out = np.tile(np.eye(4), (steps, 1, 1))
-    out[:, :3, :3], out[:, :3, 3] = rot.as_matrix(), pos
-    return out
-
-
-OSC_MAX_DPOS, OSC_MAX_DROT = 0.05, 0.5    # robosuite's OSC_POSE output_max: 1 action unit = 5 cm, 0.5 rad
-
-
-def target_pose(T_eef, action):
-    """The pose an OSC_POSE delta action asks for: position + a[:3] 5 cm, and the rotation
-    by the axis-angle a[3:6] 0.5 rad applied in the world frame (robosuite's OSC)."""
-    out = np.eye(4)
-    out[:3, 3] = T_eef[:3, 3] + np.asarray(action[:3]) * OSC_MAX_DPOS
-    out[:3, :3] = Rotation.from_rotvec(np.asarray(action[3:6]) * OSC_MAX_DROT).as_matrix() @ T_eef[:3, :3]
-    return out
-
-
-def delta_action(T_eef, T_target):
-    """The OSC_POSE delta (6,) that moves from T_eef towards T_target, clipped to [-1, 1]
-    (MimicGen's conversion of a target pose to an action)."""
-    dpos = (T_target[:3, 3] - T_eef[:3, 3]) / OSC_MAX_DPOS
-    drot = Rotation.from_matrix(T_target[:3, :3] @ T_eef[:3, :3].T).as_rotvec() / OSC_MAX_DROT
-    return np.clip(np.concatenate([dpos, drot]), -1, 1)
-
-
-# ============================================================================ 3. Segmentation
-def subtask_ends(signals, order, T):
-    """MimicGen's subtask boundaries: a subtask ends at the first frame at which its
-    termination signal turns on (the index after its first 0 -> 1 step); the last subtask
-    ends with the demo. `order`: the plan's steps, the last one's signal not needed."""
-    ends = []
-    for step in order[:-1]:
-        s = np.asarray(signals[step]).astype(int)
-        on = np.flatnonzero(np.diff(s) == 1) + 1                                       # 0 -> 1 transitions
-        if s[0] == 1 or not len(on):
-            raise ValueError(f"signal {step!r} never turns on after frame 0; the demo cannot be split at it")
-        ends.append(int(on[0]))
-    return ends + [T]
-
-
-def segments(signals, order, T, offset_range=(0, 0), rng=None):
-    """[(start, end)] per subtask, ends moved by an offset drawn from `offset_range` (MimicGen's
-    subtask_term_offset_range: one (lo, hi) for every end, or one per end), kept inside
-    (start, T]; the last end is always T."""
-    ends = subtask_ends(signals, order, T)
-    ranges = [offset_range] * (len(ends) - 1) if np.ndim(offset_range) == 1 else list(offset_range)
-    if any(tuple(r) != (0, 0) for r in ranges):
-        rng = rng or np.random.default_rng(0)
-        ends = [int(e + rng.integers(lo, hi + 1)) for e, (lo, hi) in zip(ends[:-1], ranges)] + [T]
-    out, start = [], 0
-    for e in ends:
-        e = min(max(e, start + 1), T)
-        out.append((start, e))
-        start = e
-    if out[-1][1] != T or any(b <= a for a, b in out):
-        raise ValueError(f"subtask boundaries {ends} do not split a demo of {T} frames into non-empty segments")
-    return out
-
-
-# ============================================================================ 4. datagen_info and task specs
-@dataclass(frozen=True)
-class Subtask:
-    """One object-centric subtask of MimicGen's task spec."""
-    object: str                 # object_ref: its poses carry the segment into a new scene
-    signal: Optional[str]       # subtask_term_signal: the plan step whose 0 -> 1 ends it (None: the last)
-    offset: tuple = (0, 0)      # subtask_term_offset_range
-
-
-def spec(*rows):
-    return [Subtask(o, s, tuple(r)) for o, s, r in rows]
-
-
-# MimicGen's task configs (its configs/robosuite.py), with our plan's step names for the signals;
-# `OBJECTS` names each reference object's body in our scenes. push1/push2 (07) are not MimicGen
-# tasks: their specs are our choice (behind and against the box, then relative to the goal mark).
-OBJECTS = {
-    "coffee": {"coffee_pod": "coffee_pod_main", "coffee_machine": "coffee_machine_main"},
-    "threading": {"needle": "needle_main", "tripod": "tripod_main"},
-    "three_piece_assembly": {"piece_1": "piece_1_main", "piece_2": "piece_2_main", "base": "base_main"},
-    "mug_cleanup": {"drawer": "cabinet_drawer", "object": "mug_main"},
-    "hammer_cleanup": {"drawer": "cabinet_drawer", "hammer": "hammer_main"},
-    "kitchen": {"button": "button_main", "pot": "pot_main", "stove": "stove_main", "bread": "bread_main",
-                "serving_region": "serving_main"},
-    "coffee_preparation": {"mug": "mug_main", "coffee_machine": "coffee_machine_main", "drawer": "cabinet_drawer",
-                           "coffee_pod": "coffee_pod_main"},
-    "square": {"square_nut": "square_nut_main", "square_peg": "peg1"},
-    "push1": {"box": "box_main", "goal": "goal_main"},
-    "push2": {"box": "box_main", "obstacle": "obstacle_main", "goal": "goal_main"},
-}
-SUBTASKS = {
-    "coffee": spec(("coffee_pod", "grasp", (5, 10)), ("coffee_machine", None, (0, 0))),
-    "threading": spec(("needle", "grasp", (5, 10)), ("tripod", None, (0, 0))),
-    "three_piece_assembly": spec(("piece_1", "grasp_1", (5, 10)), ("base", "insert_1", (5, 10)),
-                                 ("piece_2", "grasp_2", (5, 10)), ("piece_1", None, (0, 0))),
-    "mug_cleanup": spec(("drawer", "open", (10, 20)), ("object", "grasp", (10, 20)), ("drawer", None, (0, 0))),
-    "hammer_cleanup": spec(("drawer", "open", (10, 20)), ("hammer", "grasp", (10, 20)), ("drawer", None, (0, 0))),
-    "kitchen": spec(("button", "stove_on", (10, 20)), ("pot", "grasp_pot", (10, 20)),
-                    ("stove", "pot_on_stove", (10, 20)), ("bread", "grasp_bread", (10, 20)),
-                    ("pot", "bread_in_pot", (10, 20)), ("serving_region", "serve", (10, 20)),
-                    ("button", None, (0, 0))),
-    "coffee_preparation": spec(("mug", "grasp_mug", (5, 10)), ("coffee_machine", "place_mug", (5, 10)),
-                               ("drawer", "open_drawer", (5, 10)), ("coffee_pod", "grasp_pod", (5, 10)),
-                               ("coffee_machine", None, (0, 0))),
-    "square": spec(("square_nut", "grasp", (10, 20)), ("square_peg", None, (0, 0))),
-    "push1": spec(("box", "contact", (0, 0)), ("goal", None, (0, 0))),
-    "push2": spec(("box", "contact", (0, 0)), ("obstacle", "around", (0, 0)), ("goal", None, (0, 0))),
-}
-# Source selection per task: MimicGen's configs choose at random for the seven Table I tasks, and
-# among the 3 nearest for Square (its config, kept here). The pushing tasks pick among the 3
-# sources whose box started nearest (MimicGen's choice for Square and Stack, where the object's
-# pose matters): 5 of 20 attempts succeeded on push1 that way, 3 at random, and 1-3 with the push
-# carried in the box's frame (docs/mimicgen.md).
-SELECTION = {"square": "nearest", "push1": "nearest", "push2": "nearest"}
-# Default source demos: 10 of datagen/teleop.py's operator model at the pace calibrated on Square. A file
-# generated from calibrated sources names them (`source_operator` in its record). Files generated
-# before the calibration name none: their sources were the fixed operator's, except on the two long
-# tasks, where it finished none of its attempts within the 800-step horizon and 10 of the scripted
-# expert's demos stood in (docs/mimicgen.md, "Where the long tasks' sources fail"). Table I marks
-# those older rows "(scripted sources)" by this tuple; no default file is made that way any more.
-SCRIPTED_SOURCES = ("kitchen", "coffee_preparation")
-
-
-def body_pose(env, body):
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = env.body_mat(body), env.body_pos(body)
-    return T
-
-
-def eef_pose(env):
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = env.eef_mat, env.eef_pos
-    return T
-
-
-def datagen_info(env, action):
-    """MimicGen's datagen_info before env.step(action): the eef pose, each reference object's
-    pose, the pose the OSC controller is asked for, and the gripper action."""
-    T = eef_pose(env)
-    return {"eef_pose": T, "object_poses": {k: body_pose(env, b) for k, b in OBJECTS.get(env.key, {}).items()},
-            "target_pose": target_pose(T, action), "gripper_action": np.asarray(action[6:7], np.float64)}
-
-
-def stack(rows):
-    """Per-step datagen_info dicts -> one dict of (T, ...) arrays, nested as the rows are."""
-    return {k: stack([r[k] for r in rows]) if isinstance(rows[0][k], dict) else np.stack([r[k] for r in rows])
-            for k in rows[0]}
-
-
-def _data():
-    return importlib.import_module("01_data")
+# ============================================================================ 1. Source demos
 
 
 def datagen_by_replay(env, demo):
     """datagen_info for a stored demo that lacks it (a user's own teleoperated file): reset to
     each stored state and read the poses there; the term signals too if the file has none."""
-    data = _data()
     data.reset_to(env, demo["states"][0], demo["model_file"] or None)
     rows, sig = [], []
     for s, a in zip(demo["states"], demo["actions"]):
@@ -245,7 +57,6 @@ def datagen_by_replay(env, demo):
 
 def kind(path):
     """How a dataset was made: generated (here), scripted (01's collect), or external (another's file)."""
-    data = _data()
     with data.open_dataset(path) as f:
         if "mimicgen" in f["data"].attrs:
             return "generated"
@@ -259,7 +70,6 @@ def read_tree(group):
 def load_sources(path, task, env=None):
     """The successful demos of a robomimic-layout file as MimicGen's sources: [{name, T, info}],
     `info` the demo's datagen_info (read, or recomputed by replay where the file lacks it)."""
-    data = _data()
     need = {"eef_pose", "target_pose", "gripper_action", "object_poses", "subtask_term_signals"}
     out = []
     with data.open_dataset(path) as f:
@@ -282,7 +92,7 @@ def load_sources(path, task, env=None):
     return out
 
 
-# ============================================================================ 5. One generated episode
+# ============================================================================ 2. One generated episode
 GEN_TAG = 1017          # keeps generated scenes apart from collection's and evaluation's draws
 
 
@@ -310,7 +120,7 @@ def generate_episode(env, task, sources, seed, noise=0.05, interpolation_steps=5
     interpolation, and execute every pose as an OSC delta from where the eef is, with Gaussian
     action noise and the source's gripper actions. Recorded as collection records (01's Recorder).
     """
-    data, spec = _data(), SUBTASKS[task]
+    spec = SUBTASKS[task]
     seed = [int(x) for x in np.atleast_1d(seed)]
     env.rng = np.random.default_rng([*seed, 0])                     # the new scene
     rng = np.random.default_rng([*seed, 2])                         # offsets, selection, noise
@@ -351,7 +161,7 @@ def generate_episode(env, task, sources, seed, noise=0.05, interpolation_steps=5
     return rec.episode(seed=seed, provenance=prov)
 
 
-# ============================================================================ 6. generate: many episodes -> one file
+# ============================================================================ 3. generate: many episodes -> one file
 @dataclass
 class Args:
     """`generate`: MimicGen's generation from source demos, written in MimicGen's layout."""
@@ -405,7 +215,6 @@ def _worker(job):
 def generate(args, exist_ok=False):
     """Generate until `n` attempts succeed; failures are kept under mask/failed (MimicGen keeps
     them in a separate file), and data.attrs['mimicgen'] records the success rate and settings."""
-    data = _data()
     task = tasks.resolve(args.task)
     Env, _ = tasks.get(task)
     if task not in SUBTASKS:
@@ -444,7 +253,7 @@ def sources(path):
     """Whose demos a dataset was generated from: the operator its generation record names, "unrecorded"
     for a generated file that names none (the fixed operator's, the scripted expert's or a user's sources),
     None for a file that was not generated here."""
-    with _data().open_dataset(path) as f:
+    with data.open_dataset(path) as f:
         made = f["data"].attrs.get("mimicgen")
     return None if made is None else json.loads(made).get("source_operator", {}).get("name", "unrecorded")
 
@@ -456,7 +265,12 @@ def make(demos_from, frames_from=None, **fields):
     out = fields["out"]
     if frames_from:
         print(f"{out} is missing: rendering both cameras at the stored states of {frames_from} (its episodes)")
-        return importlib.import_module("encoders.vip").add_frames(frames_from, out, workers=fields.get("workers", 2))
+        return vip.add_frames(frames_from, out, workers=fields.get("workers", 2))
     print(f"{out} is missing: {'generating' if demos_from == 'generated' else 'collecting'} {fields['n']} demos")
-    run, Make = (generate, Args) if demos_from == "generated" else (_data().collect, _data().Args)
+    run, Make = (generate, Args) if demos_from == "generated" else (data.collect, data.Args)
     return run(Make(**fields), exist_ok=True)
+
+
+if __name__ == "__main__":   # run as datagen.mimicgen, not __main__: its workers' and journals' names are the same
+    me = importlib.import_module("datagen.mimicgen")   # from every entry point (05's prepare calls it too)
+    cli.run(me.generate, me.Args)

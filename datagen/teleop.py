@@ -35,8 +35,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import cli
+from common import artifacts, cli
+import tasks
 from tasks import UserError
+
+data = importlib.import_module("01_data")
 
 SOURCE_TAG = 3571        # keeps source-demo draws apart from collection's, generation's and evaluation's
 CALIBRATION_TAG = 2718   # ... and the calibration's episodes apart from the source demos'
@@ -127,7 +130,7 @@ def driven_by(op):
 
 def _worker(job):
     task, seed, images, camera_size, op = job
-    return importlib.import_module("01_data")._worker_episode((task, seed, images, camera_size, 0.0), driven_by(op))
+    return data._worker_episode((task, seed, images, camera_size, 0.0), driven_by(op))
 
 
 @dataclass
@@ -158,7 +161,6 @@ class Args:
 
 
 def collect_sources(args, exist_ok=False):
-    data, tasks = importlib.import_module("01_data"), importlib.import_module("tasks")
     task = tasks.resolve(args.task)
     Env, _ = tasks.get(task)
     out = args.out or os.path.join("data", f"{task}_source.hdf5")
@@ -196,7 +198,6 @@ def operator(name):
 def source_operator(path):
     """The operator recorded in a source file (name and parameters), or None where none is (the fixed
     operator's files, collect_sources' DEVIATION, and files it did not make)."""
-    data = importlib.import_module("01_data")
     with data.open_dataset(path) as f:
         a = f["data"].attrs
         return json.loads(a["operator"]) if "operator" in a else None
@@ -225,7 +226,6 @@ class Calibrate:
 def finished_lengths(task, seeds, drive=None, noise=0.0, env=None):
     """(successes, the successful attempts' lengths, env) of one attempt per seed, the expert driven by
     `drive` (a run_episode hook such as driven_by(op); None: the expert alone, with action noise `noise`)."""
-    data = importlib.import_module("01_data")
     ok, good = 0, []
     for seed in seeds:
         ep, env = data.run_episode(task, seed, noise=noise, env=env, operator=drive)
@@ -241,7 +241,7 @@ def pace_lengths(task, op, episodes, seed, env=None):
 
 
 def calibrate(args):
-    task = importlib.import_module("tasks").resolve(args.task)
+    task = tasks.resolve(args.task)
     rows, env = [], None
     for pace in sorted(args.paces):
         rate, mean, std, env = pace_lengths(task, FIXED.at_pace(pace), args.episodes, args.seed, env)
@@ -260,7 +260,7 @@ def calibrate(args):
     result = {"task": task, "target": args.target, "episodes": args.episodes, "seed": args.seed, "grid": rows,
               "pace": fit, "at_fit": {"success": rate, "length": mean, "std": std},
               "operator": dataclasses.asdict(FIXED.at_pace(fit))}
-    importlib.import_module("common.artifacts").write_json(args.out, result)
+    artifacts.write_json(args.out, result)
     return result
 
 
@@ -268,5 +268,6 @@ def main(args):
     return calibrate(args) if isinstance(args, Calibrate) else collect_sources(args)
 
 
-if __name__ == "__main__":
-    cli.run(main, {"teleop": Args, "calibrate": Calibrate}, default="teleop")
+if __name__ == "__main__":   # run as datagen.teleop, not __main__: its workers' and journals' names are the same
+    me = importlib.import_module("datagen.teleop")   # from every entry point (generate makes sources with it)
+    cli.run(me.main, {"teleop": me.Args, "calibrate": me.Calibrate}, default="teleop")

@@ -8,18 +8,19 @@ the output (artifacts.Journal), so that a run that is killed resumes with the at
 finished. An image dataset takes about 40 minutes per task on one core here, and a session can
 end at any time. The resumed file is the same, byte for byte (tests/test_data.py).
 
-Imports common/artifacts.py, common/trial_goals.py (the code digest) and datagen/mimicgen.py; imported by 01_data.py.
+Imports common/artifacts.py and common/trial_goals.py (the code digest); imported by 01_data.py.
 """
 import functools
-import importlib
 import multiprocessing as mp
 import sys
 
 from tqdm import tqdm
 
-from common import artifacts
-from datagen import mimicgen
-from common import trial_goals
+from common import artifacts, trial_goals
+
+# The files an episode's making runs through (the task files are in every digest): a journal made by other
+# code is not resumed from
+MAKING = ("01_data.py", "datagen/poses.py", "datagen/mimicgen.py", "datagen/teleop.py")
 
 
 def _plain(worker, item):
@@ -34,8 +35,8 @@ def attempts(worker, job, n, workers=1, max_attempts=None, keep_failures=False, 
     dict) gets the attempt and success counts. journal: (folder, key): each finished attempt is
     kept there (artifacts.Journal), so a killed run resumes with the same episodes (write_new clears it)."""
     max_attempts, kept, started, finished = max_attempts or 3 * n + 10, 0, 0, 0
-    if journal:   # the key: the job, and the code of every module an episode's making runs through
-        code = trial_goals.code_digest([importlib.import_module("01_data"), mimicgen, mimicgen.teleop], (job(0), job(1)))
+    if journal:   # the key: the job, and the code an episode's making runs through
+        code = trial_goals.code_digest([], (job(0), job(1)), files=MAKING)
         journal = artifacts.Journal(journal[0], {"worker": f"{worker.__module__}.{worker.__name__}", "code": code,
                                                  "key": journal[1]})
         if journal.found:

@@ -11,7 +11,7 @@ policies=("$@")
 [ ${#policies[@]} -gt 0 ] || policies=(goal time-1)
 if [ ! -f "$src/hammer_cleanup_generated.hdf5" ]; then
   python -m datagen.teleop --task hammer_cleanup --n 10 --operator calibrated --out "$src/hammer_cleanup_source.hdf5"
-  python 01_data.py generate --task hammer_cleanup --n 100 --source "$src/hammer_cleanup_source.hdf5" \
+  python -m datagen.mimicgen --task hammer_cleanup --n 100 --source "$src/hammer_cleanup_source.hdf5" \
     --out "$src/hammer_cleanup_generated.hdf5"
 fi
 for policy in "${policies[@]}"; do

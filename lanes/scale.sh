@@ -11,7 +11,7 @@ counts=("$@")
 [ ${#counts[@]} -gt 0 ] || counts=(300 1000)
 for n in "${counts[@]}"; do
   file=data/hammer_cleanup_d$n.hdf5
-  [ -f "$file" ] || python 01_data.py generate --task hammer_cleanup --n "$n" --workers "${GEN_WORKERS:-1}" \
+  [ -f "$file" ] || python -m datagen.mimicgen --task hammer_cleanup --n "$n" --workers "${GEN_WORKERS:-1}" \
     --source data/hammer_cleanup_source.hdf5 --out "$file"
   for steps in 5000 20000; do
     for policy in goal time-1; do

@@ -19,7 +19,7 @@ done
 src=data/diag_scripted_sources
 if [ ! -f "$src/hammer_cleanup_generated.hdf5" ]; then
   python 01_data.py collect --task hammer_cleanup --n 10 --valid-frac 0 --out "$src/hammer_cleanup_source.hdf5"
-  python 01_data.py generate --task hammer_cleanup --n 100 --source "$src/hammer_cleanup_source.hdf5" \
+  python -m datagen.mimicgen --task hammer_cleanup --n 100 --source "$src/hammer_cleanup_source.hdf5" \
     --out "$src/hammer_cleanup_generated.hdf5"
 fi
 for policy in goal time-1; do

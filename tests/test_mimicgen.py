@@ -296,7 +296,7 @@ def test_training_generates_a_missing_dataset_by_default(tmp_path, monkeypatch):
 def test_every_task_generates_from_the_calibrated_operators_sources_by_default(monkeypatch):
     """Every task's default sources are 10 of the operator model's at the pace calibrated on Square, the
     long tasks' too (the fixed operator fitted neither horizon, and the scripted expert stood in)."""
-    data, made = mimicgen._data(), []
+    data, made = mimicgen.data, []
     monkeypatch.setattr(data, "collect", lambda a, exist_ok=False: made.append(("scripted", a.task)))
     monkeypatch.setattr(mimicgen.teleop, "collect_sources", lambda a, exist_ok=False: made.append(
         ("teleoperated", a.task, a.n, a.operator, a.out)))
