@@ -32,8 +32,7 @@ from dataclasses import dataclass
 import h5py
 import numpy as np
 
-from common import artifacts
-from common import cli
+from common import artifacts, cli
 from datagen import poses   # MimicGen's datagen_info, recorded at every step
 import tasks
 from datagen.workers import attempts   # episodes in worker processes, in order, resumable

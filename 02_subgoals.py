@@ -34,8 +34,7 @@ import numpy as np
 import tyro
 from sklearn.cluster import KMeans
 
-from common import artifacts
-from common import cli
+from common import artifacts, cli
 from encoders import vip
 
 data = importlib.import_module("01_data")

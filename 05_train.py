@@ -42,12 +42,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from common import artifacts
-from encoders import bc_encoder
-from common import cli
-from datagen import mimicgen
 import tasks
-from encoders import vip
+from common import artifacts, cli
+from datagen import mimicgen
+from encoders import bc_encoder, vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")

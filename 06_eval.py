@@ -30,7 +30,7 @@ Run
   -> pds-l1  coffee  state  success 0.30 +- 0.11  (3 seeds x 20 rollouts; ...)   ~21 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
   python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (common/raysweep.py)
-  python 06_eval.py table                # results/table.md, results/table.png
+  python -m paper.table1                 # Table I from the records: results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
@@ -53,14 +53,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from common import artifacts
-from encoders import bc_encoder
-from common import cli
-from datagen import mimicgen
 import tasks
-from common import trial_goals
+from common import artifacts, cli, raysweep, trial_goals
+from datagen import mimicgen
+from encoders import bc_encoder, vip
 from paper import videos
-from encoders import vip
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -107,17 +104,6 @@ class Sweep(Args):
     """local (one cell after another) | ray (each cell a Ray task with max(--workers, --threads) CPUs; common/raysweep.py)"""
     address: str = ""
     """--backend ray: the cluster's address (`ray start --head` prints it); empty: a local Ray instance"""
-
-
-@dataclass
-class Table:
-    """`table`: Table I (Markdown + heat-map PNG) and the fluctuation summary from the stored records."""
-    results: str = "results"
-    """results folder"""
-    where: str = ""
-    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (docs/results.md's Table I)"""
-    readme: str = ""
-    """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
 
 EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES
@@ -451,8 +437,7 @@ def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     Env, _ = tasks.get(task)
-    module, _, name = (agent_cls or "06_eval:Agent").partition(":")       # 08's multi-task agent: its own
-    agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task, dataset=dataset)
+    agent = (agent_cls or Agent)(ckpt, sample=sample, task=task, dataset=dataset)    # 08's multi-task agent: its own
     image = agent.args.obs == "image"
     env, expert_env = Env(use_camera_obs=image, horizon=horizon or None), Env(use_camera_obs=False) if image else None
     gen, made = None, None                               # image trials: the expert (or generator) unrendered
@@ -487,7 +472,7 @@ def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mo
                  goal_source="expert"):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
     are the same single-thread ones whatever the count); results in job order, as they come.
-    agent_cls: "module:Class" of the agent (default this file's Agent); dataset: the training data's path
+    agent_cls: the agent's class (default this file's Agent, 08's MultiAgent for the mixture); dataset: the training data's path
     as the command was given it (default the checkpoint's). A worker that cannot start fails the command.
     goal_source: expert | generated (Args.goal_source)."""
     ctx = mp.get_context("spawn")
@@ -583,14 +568,15 @@ def sweep(args):
     cells = [cli.narrow(Args, args, task=task, policy=policy, video=0)
              for task in [tasks.resolve(t) for t in args.tasks.split(",")] for policy in policies]
     if args.backend == "ray":          # the same cells, each evaluate() a Ray task: the same records
-        return importlib.import_module("common.raysweep").run([resolve_counts(c) for c in cells], args.address)
+        return raysweep.run([resolve_counts(c) for c in cells], cell_success, args.address)
     for cell in cells:
         evaluate(cell)
 
 
-def table(args):
-    """Table I from the records (Markdown + heat-map PNG), its average rows and the claims: paper/table1.py."""
-    return importlib.import_module("paper.table1").table(args, sys.modules[__name__])
+def cell_success(cell):
+    """One sweep cell as a Ray task runs it (common/raysweep.py): evaluate, then its success mean and std."""
+    mean, std, _ = summarise(evaluate(cell))
+    return mean, std
 
 
 def write_videos(args, ckpt):
@@ -618,12 +604,10 @@ def write_videos(args, ckpt):
 
 def scaled(cls, argv):
     """The starting configuration of `eval` and `sweep`: 05's for the --scale named, plus ours."""
-    return at_scale(training.scaled(cls, argv).scale, cls) if cls is not Table else None
+    return at_scale(training.scaled(cls, argv).scale, cls)
 
 
 def main(args):
-    if isinstance(args, Table):
-        return table(args)
     if isinstance(args, Sweep):
         return sweep(args)
     if args.task == "multi":   # a later chapter's cell, which this one does not know
@@ -632,5 +616,6 @@ def main(args):
     return evaluate(training.resolve(args))
 
 
-if __name__ == "__main__":
-    cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)
+if __name__ == "__main__":   # run as 06_eval, not __main__: a Ray sweep's cells and workers find it by that name
+    me = importlib.import_module("06_eval")
+    cli.run(me.main, {"eval": me.Args, "sweep": me.Sweep}, default="eval", defaults=me.scaled)

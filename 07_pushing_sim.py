@@ -36,8 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common import artifacts
-from common import cli
+from common import artifacts, cli
 from datagen import mimicgen
 
 data = importlib.import_module("01_data")

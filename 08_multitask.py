@@ -59,12 +59,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from common import artifacts
-from encoders import bc_encoder
-from paper import claims
-from common import cli
+from common import artifacts, cli
 from datagen import mimicgen
-from encoders import vip
+from encoders import bc_encoder, vip
+from paper import claims, table1
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -355,7 +353,7 @@ def evaluate(args):
     manifest = artifacts.read(targs.dataset, artifacts.read_json, "mixture manifest")
     records = {t: evaluation.run_seeds(args, ckpt, t, paths[t], {
         "key": key, "outcome": outcome, "scale": args.scale, "data": mimicgen.kind(manifest["members"][t]["dataset"]),
-        "multitask": manifest, "train_wall_s": train_s}, "08_multitask:MultiAgent") for t in task_list(args)}
+        "multitask": manifest, "train_wall_s": train_s}, MultiAgent) for t in task_list(args)}
     print(rows({args.policy: records}, task_list(args))[0])
     return records
 
@@ -441,7 +439,7 @@ def table(args):
     text = "\n".join(out)
     artifacts.write_text(os.path.join(args.results, "multitask", "table.md"), text)
     if args.readme:
-        importlib.import_module("paper.table1").into_markdown(args.readme, "<!-- multitask -->", text,
+        table1.into_markdown(args.readme, "<!-- multitask -->", text,
                                                         end="<!-- /multitask -->")
     print(text)
     return text

@@ -15,9 +15,9 @@ running cluster. On a cluster every node needs this checkout at the same path an
 file system under it (data/, runs/ and results/ are files: docs/scales.md, "Table I on a
 cluster"). Ray is optional (`pip install -r requirements-ray.txt`); nothing else imports it.
 
-Imported by 06_eval.py (only for --backend ray); imports 06_eval.py inside each Ray task.
+Imported by 06_eval.py, which hands it the cells and the function that runs one; imports only tasks/
+(and Ray, when it runs).
 """
-import importlib
 import os
 import pickle
 import sys
@@ -33,18 +33,17 @@ def resources(cell):
 
 
 def _cell(code, cwd, pickled):
-    """One cell, in a Ray worker: 06's evaluate, run from the driver's working directory `cwd` with the
-    chapters imported from `code`; returns its summary. The cell comes pickled, since its class lives
-    in 06_eval, which imports only once `code` is on the path."""
+    """One cell, in a Ray worker: `run_cell(cell)` (06's cell_success: evaluate, then the success mean and
+    std), run from the driver's working directory `cwd` with the chapters imported from `code`. Both come
+    pickled, by name: their module (06_eval) imports only once `code` is on the path."""
     os.chdir(cwd)
     sys.path.insert(0, code) if code not in sys.path else None
     os.environ["PYTHONPATH"] = os.pathsep.join([code] + [p for p in [os.environ.get("PYTHONPATH")] if p])  # its rollout processes
-    evaluation, cell = importlib.import_module("06_eval"), pickle.loads(pickled)
-    mean, std, _ = evaluation.summarise(evaluation.evaluate(cell))
-    return mean, std
+    run_cell, cell = pickle.loads(pickled)
+    return run_cell(cell)
 
 
-def run(cells, address=""):
+def run(cells, run_cell, address=""):
     """Run 06's cells (their --workers and --threads already resolved where the sweep started, by
     06's `resolve_counts`: inside a Ray worker 0 would mean the task's CPUs) as Ray tasks; prints
     each cell's success as it finishes, and names any that failed (their records are not written:
@@ -62,7 +61,7 @@ def run(cells, address=""):
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         task = ray.remote(_cell)
-        pending = {task.options(**resources(c)).remote(code, cwd, pickle.dumps(c)): c for c in cells}
+        pending = {task.options(**resources(c)).remote(code, cwd, pickle.dumps((run_cell, c))): c for c in cells}
         bar, failed = tqdm(total=len(cells), desc="sweep (ray)", unit="cell"), []
         while pending:
             (ref,), _ = ray.wait(list(pending), num_returns=1)

@@ -28,9 +28,8 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from common import artifacts
-from common import cli
 import tasks
+from common import artifacts, cli
 from datagen import teleop
 from datagen.poses import (  # noqa: F401 (the pieces generation is built from, named here as MimicGen names them)
     OBJECTS, OSC_MAX_DPOS, OSC_MAX_DROT, SCRIPTED_SOURCES, SELECTION, SUBTASKS, Subtask, body_pose, datagen_info,

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import artifacts, cli
 import tasks
+from common import artifacts, cli
 from tasks import UserError
 
 data = importlib.import_module("01_data")

@@ -38,8 +38,7 @@ import torch
 import torch.nn as nn
 from tqdm import tqdm
 
-from common import artifacts
-from common import trial_goals
+from common import artifacts, trial_goals
 
 data = importlib.import_module("01_data")
 CAMERA = "agentview_image"        # the camera UVD and VIP see (Sec. IV-A: visual subgoals)

@@ -9,7 +9,7 @@ Table I supports three claims that this reproduction tests (docs/evaluation.md, 
 A claim is *held* or *not held* by its point estimates, and the statement gives the deciding
 margin with its uncertainty, so a reader sees when "held" is within the noise:
 
-- an average is over the tasks every column has (the average row of `06_eval.py table`):
+- an average is over the tasks every column has (the average row of `python -m paper.table1`):
   mean over tasks of each task's success rate;
 - seed std: the std over seeds of the task-averaged rate (seed k of every task together),
   the spread the paper's +- shows;

@@ -27,11 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import artifacts
-from common import cli
-from paper import table1
 import tasks
-from common import trial_goals
+from common import artifacts, cli, trial_goals
+from paper import table1
 
 training = importlib.import_module("05_train")
 evaluation = importlib.import_module("06_eval")

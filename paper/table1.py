@@ -1,4 +1,4 @@
-"""Table I from the result records: `python 06_eval.py table` (06_eval.table calls this).
+"""Table I from the result records: `python -m paper.table1 [--where ...] [--readme docs/results.md]`.
 
 A row per task, observation, scale and settings, as "success mean ± std over seeds" with the
 paper's marks (bold best, "(worst)"), and the expert's success per row; under each task's rows the
@@ -7,17 +7,32 @@ modality, scale and protocol (mean ± std over tasks, as the paper's), over the 
 column has, else n/a. Then the claims C1, C2 and C4 for each average row (paper/claims.py), and how far
 along the language plan the rollouts got (`reach_table`, for the records that count it). Written to
 results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
-meaning, their summaries) is 06_eval.py's; `ev` below is that module.
+meaning, their summaries) is 06_eval.py's, imported here as `ev`.
 
-Imports common/artifacts.py, paper/claims.py, common/cli.py; imported by 06_eval.py when it makes the table.
+Imports common/artifacts.py, common/cli.py, paper/claims.py and 06_eval.py; imported by 08_multitask.py and
+paper/diagnosis.py (into_markdown).
 """
+import importlib
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
-from common import artifacts
+from common import artifacts, cli
 from paper import claims
-from common import cli
+
+ev = importlib.import_module("06_eval")
+
+
+@dataclass
+class Table:
+    """`table`: Table I (Markdown + heat-map PNG) and the fluctuation summary from the stored records."""
+    results: str = "results"
+    """results folder"""
+    where: str = ""
+    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (docs/results.md's Table I)"""
+    readme: str = ""
+    """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
 
 # Table I of the paper (MimicGen D0 data, 1000 demos, 5 seeds x 100 rollouts): (mean, std) per policy,
@@ -50,7 +65,7 @@ def paper_row(task, obs, cols, order):
                                        + claims.marked([cells[order.index(p)] for p in cols]) + " | |")
 
 
-def table(args, ev):
+def table(args):
     """Table I from the records: a row per task, obs, scale and settings (success mean ± std over
     seeds), the expert's success per row, and an average row per modality, scale and protocol
     (mean ± std over tasks, as the paper's), over the tasks that every column has."""
@@ -169,3 +184,7 @@ def into_markdown(path, start, text, end="<!-- /table1 -->", flag="--readme"):
     i = lines.index(start)
     j = lines.index(end, i)
     artifacts.write_text(path, "\n".join(lines[:i + 1] + [text.rstrip("\n")] + lines[j:]))
+
+
+if __name__ == "__main__":
+    cli.run(table, Table)

@@ -1,13 +1,13 @@
 """paper/claims.py: C1, C2 and C4 against hand-computed averages, seed stds, binomial errors and
-verdicts, and their place in `06_eval.py table`."""
+verdicts, and their place in `python -m paper.table1`."""
 import importlib
 
 import numpy as np
 import pytest
 
 from common import artifacts
+from paper import claims, table1
 
-claims = importlib.import_module("paper.claims")
 evaluation = importlib.import_module("06_eval")
 
 
@@ -64,7 +64,7 @@ def test_table_states_the_claims_per_average_row(tmp_path):
                 artifacts.write_json(evaluation.cell_path(results, task, "state", policy, "course", "k", rec["seed"]),
                                      {"task": task, "obs": "state", "policy": policy, "scale": "course",
                                       "outcome": outcome, **rec})
-    text = evaluation.table(evaluation.Table(results=results))
+    text = table1.table(table1.Table(results=results))
     # the average row: ± std over tasks (the paper's); the claims: ± over seeds and binomial
     assert "| average (course, 2 of 2 tasks) | state | 0.40 ± 0.20 | 0.45 ± 0.15 | **0.70 ± 0.20** | |" in text
     assert "- C1 (state, course, 2 tasks), every subgoal policy beats goal-conditioned: **held**" in text

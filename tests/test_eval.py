@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from common import artifacts
-from paper import claims
+from paper import claims, table1
 
 from conftest import ROOT
 
@@ -73,7 +73,7 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
             artifacts.write_json(evaluation.cell_path(results, task, obs, policy, scale, "k", seed),
                                   {"task": task, "obs": obs, "policy": policy, "scale": scale, "seed": seed,
                                    "outcome": outcome, "rollouts": rolls})
-    text = evaluation.table(evaluation.Table(results=results))
+    text = table1.table(table1.Table(results=results))
     lines = text.splitlines()
     # per task: mean ± std over seeds; the expert succeeded in 10 of its 11 runs per record
     assert "| coffee | state | 0.60 ± 0.10 (worst) | **0.90 ± 0.00** | 0.91 |" in lines
@@ -86,21 +86,21 @@ def test_average_rows_per_modality_and_scale_on_hand_written_records(tmp_path):
     assert "| *coffee, the paper's* | image | 0.84 ± 0.02 (worst) | **0.97 ± 0.01** | |" in lines
     assert "| *average, the paper's* | state | 0.64 ± 0.08 (worst) | **0.78 ± 0.05** | |" in lines
     # --where keeps one protocol's rows (README's Table I): here the course state rows only
-    only = evaluation.table(evaluation.Table(results=results, where="obs=state,scale=course")).splitlines()
+    only = table1.table(table1.Table(results=results, where="obs=state,scale=course")).splitlines()
     assert "| average (course, 2 of 3 tasks) | state | 0.40 ± 0.20 (worst) | **0.70 ± 0.20** | |" in only
     assert not any("image" in line or "paper" in line for line in only if line.startswith("| average"))
     assert os.path.exists(os.path.join(results, "table.md")) and len(glob.glob(os.path.join(results, "table_*.md"))) == 1
     with pytest.raises(evaluation.UserError, match="match --where"):
-        evaluation.table(evaluation.Table(results=results, where="data=human"))
+        table1.table(table1.Table(results=results, where="data=human"))
     # --readme: the same table put between the README's two marker lines, the rest of the file kept
     readme = tmp_path / "README.md"
     readme.write_text("# R\n\n<!-- table1 where=obs=state,scale=course -->\nold\n<!-- /table1 -->\n\ntail\n")
-    evaluation.table(evaluation.Table(results=results, where="obs=state,scale=course", readme=str(readme)))
+    table1.table(table1.Table(results=results, where="obs=state,scale=course", readme=str(readme)))
     got = readme.read_text().split("\n")
     assert got[:3] == ["# R", "", "<!-- table1 where=obs=state,scale=course -->"] and got[-4:] == ["<!-- /table1 -->", "", "tail", ""]
     assert "\n".join(got[3:-4]) + "\n" == "\n".join(only) + "\n" and "old" not in got
     with pytest.raises(evaluation.UserError, match="no '<!-- table1 where=obs=image"):
-        evaluation.table(evaluation.Table(results=results, where="obs=image", readme=str(readme)))
+        table1.table(table1.Table(results=results, where="obs=image", readme=str(readme)))
 
 
 def test_rows_say_whose_sources_generated_their_data(tmp_path):
@@ -116,10 +116,10 @@ def test_rows_say_whose_sources_generated_their_data(tmp_path):
                                  {"task": task, "obs": "state", "policy": "goal", "scale": "course", "seed": seed,
                                   "outcome": outcome, "rollouts": rolls, "data": "generated",
                                   **({"sources": sources} if sources else {})})
-    names = [line.split(" | ")[0] for line in evaluation.table(evaluation.Table(results=results)).splitlines()
+    names = [line.split(" | ")[0] for line in table1.table(table1.Table(results=results)).splitlines()
              if line.startswith(("| kitchen", "| coffee"))]
     assert sorted(names) == ["| coffee", "| kitchen [sources=calibrated]", "| kitchen [sources=not recorded] (scripted sources)"]
-    only = evaluation.table(evaluation.Table(results=results, where="sources=calibrated")).splitlines()
+    only = table1.table(table1.Table(results=results, where="sources=calibrated")).splitlines()
     assert [line.split(" | ")[0] for line in only if line.startswith("| kitchen")] == ["| kitchen"]
 
 
@@ -138,7 +138,7 @@ def test_reach_table_counts_rollouts_by_their_furthest_plan_step(tmp_path):
     artifacts.write_json(evaluation.cell_path(results, "coffee", "state", "time-1", "course", "k", 0),
                          {"task": "coffee", "obs": "state", "policy": "time-1", "scale": "course", "seed": 0,
                           "outcome": {"task": "coffee"}, "rollouts": old})
-    lines = evaluation.table(evaluation.Table(results=results)).splitlines()
+    lines = table1.table(table1.Table(results=results)).splitlines()
     # goal: >=1: 4 of 5, >=2: 2, >=3: 2, >=4: 1; pds-l1: 4, 3, 2, 2 (of 5)
     assert "| coffee (4 steps) | state | 80/40/40/20 | - | 80/60/40/40 |" in lines
     assert evaluation.furthest_step({"a": 1, "b": 0, "c": 1, "d": 0}) == 3 and evaluation.furthest_step({"a": 0}) == 0
@@ -152,12 +152,12 @@ def test_a_cell_with_fewer_seeds_than_its_row_says_so(tmp_path):
             artifacts.write_json(evaluation.cell_path(results, "coffee", "state", policy, "course", "k", seed),
                                  {"task": "coffee", "obs": "state", "policy": policy, "scale": "course", "seed": seed,
                                   "outcome": {"task": "coffee", "obs": "state", "policy": policy}, "rollouts": rolls})
-    lines = evaluation.table(evaluation.Table(results=results)).splitlines()
+    lines = table1.table(table1.Table(results=results)).splitlines()
     assert "| coffee | state | 0.60 ± 0.10 (worst) | **0.90 ± 0.00** (1 seed) | 1.00 |" in lines
     # records that say how many seeds they were asked for (--seeds 3): both cells are incomplete
     for path in glob.glob(os.path.join(results, "cells", "*.json")):
         artifacts.write_json(path, {**artifacts.read_json(path), "args": {"seeds": 3}})
-    lines = evaluation.table(evaluation.Table(results=results)).splitlines()
+    lines = table1.table(table1.Table(results=results)).splitlines()
     assert "| coffee | state | 0.60 ± 0.10 (worst) (2 seeds) | **0.90 ± 0.00** (1 seed) | 1.00 |" in lines
 
 
@@ -229,7 +229,7 @@ def test_resumed_sweep_skips_finished_cells(tiny_run, coffee_file, tmp_path, mon
     quick = evaluation.evaluate(dataclasses.replace(args, seeds=1, rollouts=2))
     assert calls[-1] == [(0, 0), (0, 1)] and len(quick[0]["rollouts"]) == 2
     assert evaluation.evaluate(args) == recs and len(calls) == 2
-    text = evaluation.table(evaluation.Table(results=args.results))
+    text = table1.table(table1.Table(results=args.results))
     assert "pds-l1" in text and os.path.exists(os.path.join(args.results, "table.png"))
     rows = [line for line in text.split("\nHow far")[0].splitlines() if line.startswith("| coffee")]  # Table I's own
     assert len(rows) == 2 and all("[" in r for r in rows)               # one row per setting, never mixed
@@ -242,7 +242,7 @@ def test_clear_errors(tmp_path):
     with pytest.raises(Exception, match="no checkpoint at"):
         evaluation.Agent(str(tmp_path / "missing.pt"))
     with pytest.raises(Exception, match="no results"):
-        evaluation.table(evaluation.Table(results=str(tmp_path / "empty")))
+        table1.table(table1.Table(results=str(tmp_path / "empty")))
 
 
 @pytest.mark.slow

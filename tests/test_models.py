@@ -11,8 +11,8 @@ import pytest
 import torch
 import torch.distributions as td
 
-from encoders import bc_encoder
 from common import cli
+from encoders import bc_encoder
 
 from conftest import ROOT
 

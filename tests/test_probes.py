@@ -17,8 +17,7 @@ import h5py
 import pytest
 import torch
 
-from common import artifacts
-from common import cli
+from common import artifacts, cli
 from conftest import ROOT
 from test_subgoals import tiny_dataset
 

@@ -51,4 +51,4 @@ def test_unknown_backend_and_missing_ray_say_what_to_do(monkeypatch):
         evaluation.sweep(args)
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     with pytest.raises(UserError, match="pip install -r requirements-ray.txt"):
-        importlib.import_module("common.raysweep").run([args])
+        importlib.import_module("common.raysweep").run([args], evaluation.cell_success)

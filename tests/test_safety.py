@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from common import artifacts
-from common import cli
+from common import artifacts, cli
 from conftest import ROOT
 from test_subgoals import tiny_dataset
 
