@@ -17,7 +17,8 @@ fluctuates when that progress drops by more than eta; a dual policy's step count
 either subgoal fluctuates.
 
 Sections
-  1. Names, seeds and the results store (one JSON record per task x obs x policy x seed x scale)
+  1. A cell's success from its records (the results store, one JSON record per task x obs x policy x seed
+     x scale, is common/records.py)
   2. The agent: a trained checkpoint as a policy (the prior's latent, re-planned every step)
   3. One rollout: the expert's goal (a failed expert run is redrawn), restart, agent; fluctuation
   4. Worker processes
@@ -39,7 +40,6 @@ Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, datagen/mimicgen.
 """
 import contextlib
 import dataclasses
-import glob
 import importlib
 import json
 import multiprocessing as mp
@@ -49,12 +49,15 @@ import time
 import traceback
 from dataclasses import dataclass
 
+import imageio
 import numpy as np
 import torch
 from tqdm import tqdm
 
 import tasks
 from common import artifacts, cli, raysweep, trial_goals
+from common.records import (  # noqa: F401 (the results store; a cell's success from its records is this chapter's)
+    LATER, RECORD, cell_path, check_results, load_cells, read_record, record_key)
 from datagen import mimicgen
 from encoders import bc_encoder, vip
 from paper import videos
@@ -117,54 +120,7 @@ def at_scale(scale, cls=Args, **changes):
     return training.at_scale(scale, cls, **{**EVAL_SCALES.get(scale, {}), **changes})
 
 
-# ============================================================================ 1. Results store
-# Settings that came after records were committed: they join a record's key when set, so that the records made
-# without them keep their keys (and a rerun reuses them)
-LATER = {"at_step": 0, "goal_source": "expert"}
-
-
-def record_key(args, dataset, **extra):
-    """A cell's outcome-changing settings (05's configuration, rollouts, horizon, eta, latent, data, a kept
-    checkpoint's step) and hash."""
-    outcome = {k: v for k, v in cli.outcome(args, ("seeds",)).items() if not (k in LATER and v == LATER[k])}
-    outcome = {**outcome, **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
-    return outcome, cli.digest(outcome)
-
-
-def cell_path(results, task, obs, policy, scale, key, seed):
-    """One record per cell, settings and seed: a different setting never replaces a record."""
-    return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__{key}__seed{seed}.json")
-
-
-RECORD = ("task", "obs", "policy", "scale", "rollouts")   # what every record (06's, 07's, 08's) holds and tables read
-
-
-def read_record(path):
-    """A result record, or None if there is none; a truncated, damaged or hollow one (a field of RECORD
-    missing, no rollouts, a rollout without its success) is moved aside and named in one line (a rerun of
-    its cell redoes it)."""
-    def reader(p):
-        rec = artifacts.read_json(p)
-        rollouts = rec.get("rollouts") if isinstance(rec, dict) else None
-        if not (all(k in rec for k in RECORD) and isinstance(rec.get("outcome", {}), dict) and isinstance(rollouts, list)
-                and rollouts and all(isinstance(r, dict) and "success" in r for r in rollouts)):
-            raise ValueError("a field or the rollouts missing")
-        return rec
-    return artifacts.read(path, reader, "result record")
-
-
-def check_results(results):
-    """--results names a folder (made if missing), never a file: refused before any work."""
-    if os.path.exists(results) and not os.path.isdir(results):
-        raise UserError(f"--results {results} is a file; pass the results folder (the one holding cells/, e.g. results).")
-
-
-def load_cells(results):
-    """Every record; a corrupted one is named and moved aside (a rerun of its cell redoes it)."""
-    check_results(results)
-    return [read_record(p) for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
-
-
+# ============================================================================ 1. A cell's success (its records: common/records.py)
 def summarise(records):
     """Success per seed, then mean +- std over seeds (population std, as over the paper's five groups)."""
     # BEGIN SOLUTION (assignment 6)
@@ -582,7 +538,6 @@ def cell_success(cell):
 def write_videos(args, ckpt):
     """--video N: N rollouts of a cell's checkpoint (trials (0, 0), (0, 1), ...) as MP4 files in results/videos,
     each frame drawn by paper/videos.py (the agentview, the plan's progress, the planner's subgoal decoded)."""
-    import imageio
     Env, _ = tasks.get(args.task)
     agent = Agent(ckpt, sample=args.act_latent == "sample", dataset=args.dataset or None)  # --dataset, if given
     env = Env(use_camera_obs=True, horizon=args.horizon or None)

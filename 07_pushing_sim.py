@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import tasks
 from common import artifacts, cli
 from datagen import mimicgen
 
@@ -108,7 +109,6 @@ NAMES = {"goal": "Goal-Cond.", "time-1": "Time-I", "time-2": "Time-II", "visual-
 
 def resolve(args):
     """Names made canonical and checked, once, where they come in from a user."""
-    import tasks
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
     if args.image_encoder not in ("joint", "frozen"):
@@ -259,7 +259,6 @@ def figure(args, columns=4):
     show the real frame (top), the planner's decoded subgoal image(s) there (middle), and the
     expert's real frame nearest to the (first) decoded subgoal, with its time (bottom)."""
     plt = artifacts.pyplot()
-    import tasks
     task, policy = args.figure_task, args.figure_policy
     if not subgoals.parts(policy):
         raise UserError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")

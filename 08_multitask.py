@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+import tasks
 from common import artifacts, cli
 from datagen import mimicgen
 from encoders import bc_encoder, vip
@@ -126,7 +127,6 @@ def at_scale(scale, cls=Args, **changes):
 
 def resolve(args):
     """Names made canonical and checked, the factor and the counts resolved, once."""
-    import tasks
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown --obs {args.obs!r}; choose image or state.")
     if args.obs == "image" and args.image_encoder not in ("bc", "frozen"):

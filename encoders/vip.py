@@ -38,6 +38,7 @@ import torch
 import torch.nn as nn
 from tqdm import tqdm
 
+import tasks
 from common import artifacts, trial_goals
 
 data = importlib.import_module("01_data")
@@ -57,7 +58,6 @@ def has_frames(dataset):
 def _render_env(task, size):
     """This worker's image env of `task` (made once, then reused by every demo it renders)."""
     if (task, size) not in _RENDER:
-        import tasks
         _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
         _RENDER[(task, size)].reset()
     return _RENDER[(task, size)]

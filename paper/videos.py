@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 import torch
+from PIL import Image, ImageDraw
 
 data = importlib.import_module("01_data")
 
@@ -27,7 +28,6 @@ def plan_progress(env, n):
 
 def video_frame(env, obs, agent, t, n_done, size=168):
     """[agentview | predicted subgoal(s)], each panel labelled, and the plan's progress."""
-    from PIL import Image, ImageDraw
     up = lambda im: np.asarray(Image.fromarray(im).resize((size, size), Image.NEAREST))
     panels, names = [up(np.ascontiguousarray(obs["agentview_image"][::-1]))], ["observation"]
     if agent.subgoal is not None and agent.image:

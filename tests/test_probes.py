@@ -157,7 +157,7 @@ def test_a_hollow_record_is_named_and_moved_aside(tmp_path, text):
     assert not bad.exists() and glob.glob(str(bad) + ".corrupt-*")
     assert evaluation.load_cells(str(tmp_path / "res")) == []
     bad.write_text(text)                                              # and the table command says it in one line
-    rc, _, err = command("06_eval.py", "table", "--results", str(tmp_path / "res"))
+    rc, _, err = command("-m", "paper.table1", "--results", str(tmp_path / "res"))
     assert rc == 2 and len(err) == 1 and "is not a readable result record" in err[0], err
 
 
@@ -253,8 +253,8 @@ def test_path_mistakes_are_one_line_without_advice_to_delete(coffee_file, tmp_pa
     cases = [(["05_train.py", *common, "--dataset", path, "--run", str(tmp_path / ("r" * 300))], "File name too long"),
              (["05_train.py", *common, "--dataset", str(tmp_path / "folder.hdf5")], "is a folder, not a dataset file"),
              (["05_train.py", *common, "--dataset", path, "--run", str(tmp_path / "afile" / "run")], "Not a directory"),
-             (["06_eval.py", "table", "--results", str(tmp_path / "afile")], "is a file; pass the results folder"),
-             (["06_eval.py", "table", "--results", str(tmp_path / "res"), "--readme", str(tmp_path)], "is not a file"),
+             (["-m", "paper.table1", "--results", str(tmp_path / "afile")], "is a file; pass the results folder"),
+             (["-m", "paper.table1", "--results", str(tmp_path / "res"), "--readme", str(tmp_path)], "is not a file"),
              (["06_eval.py", *common, "--dataset", path, "--run", str(tmp_path / "run"), "--seeds", "1",
                "--rollouts", "1", "--results", str(tmp_path / "afile")], "is a file; pass the results folder"),
              (["06_eval.py", "sweep", "--tasks", "coffee", "--results", str(tmp_path / "afile")], "is a file")]
