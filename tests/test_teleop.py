@@ -129,7 +129,7 @@ def test_a_tiny_square_collection_succeeds_and_generation_carries_its_operator(d
     """Two calibrated-operator Square sources (their file names the operator and its parameters), then
     MimicGen generation from them: the generated file's record carries the same operator."""
     import json
-    mimicgen = __import__("mimicgen")
+    from datagen import mimicgen
     src, out = str(tmp_path / "square_source.hdf5"), str(tmp_path / "square_generated.hdf5")
     teleop.collect_sources(teleop.Args(task="square", n=2, operator="calibrated", out=src))
     made_by = teleop.source_operator(src)
