@@ -17,29 +17,29 @@ fluctuates when that progress drops by more than eta; a dual policy's step count
 either subgoal fluctuates.
 
 Sections
-  1. Names, seeds and the results store (one JSON record per task x obs x policy x seed x scale)
+  1. A cell's success from its records (the results store, one JSON record per task x obs x policy x seed
+     x scale, is common/records.py)
   2. The agent: a trained checkpoint as a policy (the prior's latent, re-planned every step)
   3. One rollout: the expert's goal (a failed expert run is redrawn), restart, agent; fluctuation
   4. Worker processes
   5. Evaluate a cell; the main command (trains what is missing first)
-  6. Sweep (local, or on Ray: raysweep.py), Table I (Markdown + heat-map PNG, average rows), the
-     paper's claims C1, C2, C4 and the fluctuation summary (claims.py); videos (videos.py)
+  6. Sweep (local, or on Ray: common/raysweep.py), Table I (Markdown + heat-map PNG, average rows), the
+     paper's claims C1, C2, C4 and the fluctuation summary (paper/claims.py); videos (paper/videos.py)
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: generate the data, label, train, evaluate
   -> pds-l1  coffee  state  success 0.30 +- 0.11  (3 seeds x 20 rollouts; ...)   ~21 min on 2 cores, fresh clone
   python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
-  python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (raysweep.py)
-  python 06_eval.py table                # results/table.md, results/table.png
+  python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (common/raysweep.py)
+  python -m paper.table1                 # Table I from the records: results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, mimicgen.py, trial_goals.py, bc_encoder.py
-(table1.py for `table`, videos.py for --video, raysweep.py for --backend ray); imported by 07.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, datagen/mimicgen.py, common/trial_goals.py, encoders/bc_encoder.py
+(paper/table1.py for `table`, paper/videos.py for --video, common/raysweep.py for --backend ray); imported by 07.
 """
 import contextlib
 import dataclasses
-import glob
 import importlib
 import json
 import multiprocessing as mp
@@ -49,18 +49,18 @@ import time
 import traceback
 from dataclasses import dataclass
 
+import imageio
 import numpy as np
 import torch
 from tqdm import tqdm
 
-import artifacts
-import bc_encoder
-import cli
-import mimicgen
 import tasks
-import trial_goals
-import videos
-import vip
+from common import artifacts, cli, raysweep, trial_goals
+from common.records import (  # noqa: F401 (the results store; a cell's success from its records is this chapter's)
+    LATER, RECORD, cell_path, check_results, load_cells, read_record, record_key)
+from datagen import mimicgen
+from encoders import bc_encoder, vip
+from paper import videos
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -104,20 +104,9 @@ class Sweep(Args):
     policies: str = "all"
     """comma-separated policies, or all"""
     backend: str = "local"
-    """local (one cell after another) | ray (each cell a Ray task with max(--workers, --threads) CPUs; raysweep.py)"""
+    """local (one cell after another) | ray (each cell a Ray task with max(--workers, --threads) CPUs; common/raysweep.py)"""
     address: str = ""
     """--backend ray: the cluster's address (`ray start --head` prints it); empty: a local Ray instance"""
-
-
-@dataclass
-class Table:
-    """`table`: Table I (Markdown + heat-map PNG) and the fluctuation summary from the stored records."""
-    results: str = "results"
-    """results folder"""
-    where: str = ""
-    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (docs/results.md's Table I)"""
-    readme: str = ""
-    """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
 
 EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES
@@ -131,54 +120,7 @@ def at_scale(scale, cls=Args, **changes):
     return training.at_scale(scale, cls, **{**EVAL_SCALES.get(scale, {}), **changes})
 
 
-# ============================================================================ 1. Results store
-# Settings that came after records were committed: they join a record's key when set, so that the records made
-# without them keep their keys (and a rerun reuses them)
-LATER = {"at_step": 0, "goal_source": "expert"}
-
-
-def record_key(args, dataset, **extra):
-    """A cell's outcome-changing settings (05's configuration, rollouts, horizon, eta, latent, data, a kept
-    checkpoint's step) and hash."""
-    outcome = {k: v for k, v in cli.outcome(args, ("seeds",)).items() if not (k in LATER and v == LATER[k])}
-    outcome = {**outcome, **extra, "dataset_fingerprint": artifacts.fingerprint(dataset)}
-    return outcome, cli.digest(outcome)
-
-
-def cell_path(results, task, obs, policy, scale, key, seed):
-    """One record per cell, settings and seed: a different setting never replaces a record."""
-    return os.path.join(results, "cells", f"{task}__{obs}__{policy}__{scale}__{key}__seed{seed}.json")
-
-
-RECORD = ("task", "obs", "policy", "scale", "rollouts")   # what every record (06's, 07's, 08's) holds and tables read
-
-
-def read_record(path):
-    """A result record, or None if there is none; a truncated, damaged or hollow one (a field of RECORD
-    missing, no rollouts, a rollout without its success) is moved aside and named in one line (a rerun of
-    its cell redoes it)."""
-    def reader(p):
-        rec = artifacts.read_json(p)
-        rollouts = rec.get("rollouts") if isinstance(rec, dict) else None
-        if not (all(k in rec for k in RECORD) and isinstance(rec.get("outcome", {}), dict) and isinstance(rollouts, list)
-                and rollouts and all(isinstance(r, dict) and "success" in r for r in rollouts)):
-            raise ValueError("a field or the rollouts missing")
-        return rec
-    return artifacts.read(path, reader, "result record")
-
-
-def check_results(results):
-    """--results names a folder (made if missing), never a file: refused before any work."""
-    if os.path.exists(results) and not os.path.isdir(results):
-        raise UserError(f"--results {results} is a file; pass the results folder (the one holding cells/, e.g. results).")
-
-
-def load_cells(results):
-    """Every record; a corrupted one is named and moved aside (a rerun of its cell redoes it)."""
-    check_results(results)
-    return [read_record(p) for p in sorted(glob.glob(os.path.join(results, "cells", "*.json")))]
-
-
+# ============================================================================ 1. A cell's success (its records: common/records.py)
 def summarise(records):
     """Success per seed, then mean +- std over seeds (population std, as over the paper's five groups)."""
     # BEGIN SOLUTION (assignment 6)
@@ -368,7 +310,7 @@ def generated_final(runner, task, seed, i, gen):
     episode = lambda draw: mimicgen.generate_episode(runner, task, sources, trial_seed(seed, i, draw),
                                                      images=runner.use_camera_obs, **opts)
     return first_success(runner, seed, i, episode, GEN_DRAWS, "MimicGen",
-                         "check the task's generation with `01_data.py generate`")
+                         "check the task's generation with `python -m datagen.mimicgen`")
 
 
 def generation_of(dataset, task):
@@ -388,7 +330,7 @@ def generation_of(dataset, task):
 
 
 def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None, goals=None, gen=None):
-    """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (videos.py)."""
+    """One evaluation rollout. Returns its record; on_step(env, obs, agent, t) sees every step (paper/videos.py)."""
     # the goal: the scripted expert's last stored frame from this initial state (a failed expert: the next draw)
     goal_obs, draw = trial_goal(env, task, seed, i, expert_env, goals, gen)
     # restart from the same state and let the agent act
@@ -451,8 +393,7 @@ def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None
     torch.set_num_threads(1)          # one core per worker; the same numerics for any worker count
     torch.set_flush_denormal(True)
     Env, _ = tasks.get(task)
-    module, _, name = (agent_cls or "06_eval:Agent").partition(":")       # 08's multi-task agent: its own
-    agent = getattr(importlib.import_module(module), name)(ckpt, sample=sample, task=task, dataset=dataset)
+    agent = (agent_cls or Agent)(ckpt, sample=sample, task=task, dataset=dataset)    # 08's multi-task agent: its own
     image = agent.args.obs == "image"
     env, expert_env = Env(use_camera_obs=image, horizon=horizon or None), Env(use_camera_obs=False) if image else None
     gen, made = None, None                               # image trials: the expert (or generator) unrendered
@@ -464,7 +405,7 @@ def _start_worker(ckpt, task, eta, horizon, sample, agent_cls=None, dataset=None
 
 
 def goal_code(generated=None):
-    """What a trial's goal depends on, hashed (trial_goals.py): a change to any of it is a new goal store.
+    """What a trial's goal depends on, hashed (common/trial_goals.py): a change to any of it is a new goal store.
     generated: (sources' fingerprint, options) of --goal-source generated, whose goals are a store of their own."""
     if generated is None:
         return trial_goals.code_digest([data.run_episode, data.Recorder, data.reset_to, trial_seed, initial_state,
@@ -487,7 +428,7 @@ def run_rollouts(ckpt, task, jobs, workers, eta, desc, horizon=0, act_latent="mo
                  goal_source="expert"):
     """Rollouts in `workers` spawned processes (always at least one, so that the numerics
     are the same single-thread ones whatever the count); results in job order, as they come.
-    agent_cls: "module:Class" of the agent (default this file's Agent); dataset: the training data's path
+    agent_cls: the agent's class (default this file's Agent, 08's MultiAgent for the mixture); dataset: the training data's path
     as the command was given it (default the checkpoint's). A worker that cannot start fails the command.
     goal_source: expert | generated (Args.goal_source)."""
     ctx = mp.get_context("spawn")
@@ -583,20 +524,20 @@ def sweep(args):
     cells = [cli.narrow(Args, args, task=task, policy=policy, video=0)
              for task in [tasks.resolve(t) for t in args.tasks.split(",")] for policy in policies]
     if args.backend == "ray":          # the same cells, each evaluate() a Ray task: the same records
-        return importlib.import_module("raysweep").run([resolve_counts(c) for c in cells], args.address)
+        return raysweep.run([resolve_counts(c) for c in cells], cell_success, args.address)
     for cell in cells:
         evaluate(cell)
 
 
-def table(args):
-    """Table I from the records (Markdown + heat-map PNG), its average rows and the claims: table1.py."""
-    return importlib.import_module("table1").table(args, sys.modules[__name__])
+def cell_success(cell):
+    """One sweep cell as a Ray task runs it (common/raysweep.py): evaluate, then its success mean and std."""
+    mean, std, _ = summarise(evaluate(cell))
+    return mean, std
 
 
 def write_videos(args, ckpt):
     """--video N: N rollouts of a cell's checkpoint (trials (0, 0), (0, 1), ...) as MP4 files in results/videos,
-    each frame drawn by videos.py (the agentview, the plan's progress, the planner's subgoal decoded)."""
-    import imageio
+    each frame drawn by paper/videos.py (the agentview, the plan's progress, the planner's subgoal decoded)."""
     Env, _ = tasks.get(args.task)
     agent = Agent(ckpt, sample=args.act_latent == "sample", dataset=args.dataset or None)  # --dataset, if given
     env = Env(use_camera_obs=True, horizon=args.horizon or None)
@@ -618,12 +559,10 @@ def write_videos(args, ckpt):
 
 def scaled(cls, argv):
     """The starting configuration of `eval` and `sweep`: 05's for the --scale named, plus ours."""
-    return at_scale(training.scaled(cls, argv).scale, cls) if cls is not Table else None
+    return at_scale(training.scaled(cls, argv).scale, cls)
 
 
 def main(args):
-    if isinstance(args, Table):
-        return table(args)
     if isinstance(args, Sweep):
         return sweep(args)
     if args.task == "multi":   # a later chapter's cell, which this one does not know
@@ -632,5 +571,6 @@ def main(args):
     return evaluate(training.resolve(args))
 
 
-if __name__ == "__main__":
-    cli.run(main, {"eval": Args, "sweep": Sweep, "table": Table}, default="eval", defaults=scaled)
+if __name__ == "__main__":   # run as 06_eval, not __main__: a Ray sweep's cells and workers find it by that name
+    me = importlib.import_module("06_eval")
+    cli.run(me.main, {"eval": me.Args, "sweep": me.Sweep}, default="eval", defaults=me.scaled)

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import artifacts
-import cli
-import mimicgen
+import tasks
+from common import artifacts, cli
+from datagen import mimicgen
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -64,7 +64,7 @@ class Args:
     demos: cli.Count = 20
     """demonstrations per task (Sec. V-F: 20)"""
     demos_from: str = "generated"
-    """how they are made: generated (MimicGen from teleop.py's 10 source demos) | scripted"""
+    """how they are made: generated (MimicGen from datagen/teleop.py's 10 source demos) | scripted"""
     trials: cli.Count = 20
     """test trials per policy and task (Sec. V-F: 20)"""
     steps: cli.Natural = 0
@@ -109,7 +109,6 @@ NAMES = {"goal": "Goal-Cond.", "time-1": "Time-I", "time-2": "Time-II", "visual-
 
 def resolve(args):
     """Names made canonical and checked, once, where they come in from a user."""
-    import tasks
     if args.obs not in ("state", "image"):
         raise UserError(f"unknown observation modality {args.obs!r}; choose state or image.")
     if args.image_encoder not in ("joint", "frozen"):
@@ -260,7 +259,6 @@ def figure(args, columns=4):
     show the real frame (top), the planner's decoded subgoal image(s) there (middle), and the
     expert's real frame nearest to the (first) decoded subgoal, with its time (bottom)."""
     plt = artifacts.pyplot()
-    import tasks
     task, policy = args.figure_task, args.figure_policy
     if not subgoals.parts(policy):
         raise UserError("the goal-conditioned policy has no planner to show; pick another --figure-policy.")

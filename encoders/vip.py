@@ -21,7 +21,7 @@ Sections
   3. Training and loading (cached), embedding
   4. Frozen per-frame features of both cameras (cached)
 
-Imports 01_data.py, trial_goals.py (a code digest); imported by 02_subgoals.py (and through it by 03_cvae.py
+Imports 01_data.py, common/trial_goals.py (a code digest); imported by 02_subgoals.py (and through it by 03_cvae.py
 and 05_train.py).
 """
 import functools
@@ -38,8 +38,8 @@ import torch
 import torch.nn as nn
 from tqdm import tqdm
 
-import artifacts
-import trial_goals
+import tasks
+from common import artifacts, trial_goals
 
 data = importlib.import_module("01_data")
 CAMERA = "agentview_image"        # the camera UVD and VIP see (Sec. IV-A: visual subgoals)
@@ -58,7 +58,6 @@ def has_frames(dataset):
 def _render_env(task, size):
     """This worker's image env of `task` (made once, then reused by every demo it renders)."""
     if (task, size) not in _RENDER:
-        import tasks
         _RENDER[(task, size)] = tasks.make(task, use_camera_obs=True, camera_size=size)
         _RENDER[(task, size)].reset()
     return _RENDER[(task, size)]

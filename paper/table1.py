@@ -1,23 +1,38 @@
-"""Table I from the result records: `python 06_eval.py table` (06_eval.table calls this).
+"""Table I from the result records: `python -m paper.table1 [--where ...] [--readme docs/results.md]`.
 
 A row per task, observation, scale and settings, as "success mean ± std over seeds" with the
 paper's marks (bold best, "(worst)"), and the expert's success per row; under each task's rows the
 paper's own (PAPER_TABLE1, MimicGen data, its marks over the same columns). An average row per
 modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
-column has, else n/a. Then the claims C1, C2 and C4 for each average row (claims.py), and how far
+column has, else n/a. Then the claims C1, C2 and C4 for each average row (paper/claims.py), and how far
 along the language plan the rollouts got (`reach_table`, for the records that count it). Written to
 results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
-meaning, their summaries) is 06_eval.py's; `ev` below is that module.
+meaning, their summaries) is 06_eval.py's, imported here as `ev`.
 
-Imports artifacts.py, claims.py, cli.py; imported by 06_eval.py when it makes the table.
+Imports common/artifacts.py, common/cli.py, paper/claims.py and 06_eval.py; imported by 08_multitask.py and
+paper/diagnosis.py (into_markdown).
 """
+import importlib
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
-import artifacts
-import claims
-import cli
+from common import artifacts, cli
+from paper import claims
+
+ev = importlib.import_module("06_eval")
+
+
+@dataclass
+class Table:
+    """`table`: Table I (Markdown + heat-map PNG) and the fluctuation summary from the stored records."""
+    results: str = "results"
+    """results folder"""
+    where: str = ""
+    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (docs/results.md's Table I)"""
+    readme: str = ""
+    """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
 
 # Table I of the paper (MimicGen D0 data, 1000 demos, 5 seeds x 100 rollouts): (mean, std) per policy,
@@ -50,7 +65,7 @@ def paper_row(task, obs, cols, order):
                                        + claims.marked([cells[order.index(p)] for p in cols]) + " | |")
 
 
-def table(args, ev):
+def table(args):
     """Table I from the records: a row per task, obs, scale and settings (success mean ± std over
     seeds), the expert's success per row, and an average row per modality, scale and protocol
     (mean ± std over tasks, as the paper's), over the tasks that every column has."""
@@ -76,7 +91,7 @@ def table(args, ev):
     groups, settings = ({r: d[r] for r in keep} for d in (groups, settings))
     tags = claims.variant_tags(settings)
     name = lambda t, o, sc, v: (f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
-                                + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # mimicgen.py
+                                + (" (scripted sources)" if t in ev.mimicgen.SCRIPTED_SOURCES   # datagen/mimicgen.py
                                    and settings[(t, o, sc, v)]["data"] == "generated"
                                    and "sources" not in settings[(t, o, sc, v)] else ""))
     cols = [p for p in ev.subgoals.POLICIES if any(p in g for g in groups.values())]
@@ -99,7 +114,7 @@ def table(args, ev):
             lines += [x for x in [paper_row(row[0], row[1], cols, ev.subgoals.POLICIES)] if x]
     averages = sorted({(row[1], row[2], protocol[row]) for row in rows})
     avg_tags = claims.variant_tags({("average", r[1], r[2], protocol[r]): settings[r] for r in rows})   # named as rows are
-    said = ["Claims (claims.py), for each average row (C4 on all of its rows' rollouts):"]
+    said = ["Claims (paper/claims.py), for each average row (C4 on all of its rows' rollouts):"]
     for obs, scale, proto in averages:
         members = [r for r, row in enumerate(rows) if (row[1], row[2], protocol[row]) == (obs, scale, proto)]
         present = [j for j in range(len(cols)) if np.isfinite(grid[members, j]).any()]
@@ -169,3 +184,7 @@ def into_markdown(path, start, text, end="<!-- /table1 -->", flag="--readme"):
     i = lines.index(start)
     j = lines.index(end, i)
     artifacts.write_text(path, "\n".join(lines[:i + 1] + [text.rstrip("\n")] + lines[j:]))
+
+
+if __name__ == "__main__":
+    cli.run(table, Table)
