@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import h5py
 import numpy as np
 
-from common import artifacts, cli
+from common import artifacts, cli, hdf5
 from datagen import poses   # MimicGen's datagen_info, recorded at every step
 import tasks
 from datagen.workers import attempts   # episodes in worker processes, in order, resumable
@@ -192,42 +192,9 @@ def check_layout(f, path="dataset"):
 
 
 # ============================================================================ 2. Reading
-class Dataset(h5py.File):
-    """An open dataset. HDF5's own errors while reading it (a damaged file: "wrong B-tree signature", a failed
-    inflate) leave the `with` block as one UserError naming the file."""
-
-    def __exit__(self, kind, e, tb):
-        super().__exit__(kind, e, tb)
-        if kind is not None and hdf5_error(e):
-            raise damaged(self.path, e) from e
-
-
-def hdf5_error(e):
-    """Whether an exception is HDF5's about a file's bytes (h5py raises OSError, RuntimeError, or a KeyError
-    "Unable to ... open object" for a damaged header), not a bug's KeyError."""
-    return isinstance(e, (OSError, RuntimeError)) or (isinstance(e, KeyError) and "Unable to" in str(e))
-
-
-def damaged(path, e):
-    return UserError(f"{path} is damaged: HDF5 could not read it ({type(e).__name__}: {str(e).strip(chr(39)).splitlines()[0][:120]}); "
-                     f"remake it (collect or generate with --overwrite moves it aside) or pass another --dataset.")
-
-
 def open_dataset(path):
-    """Open and check a dataset; a clear error if the file is missing, damaged or malformed."""
-    if os.path.isdir(path):
-        raise UserError(f"{path} is a folder, not a dataset file; pass the .hdf5 file's path (e.g. data/coffee.hdf5).")
-    if not os.path.exists(path):
-        hint = ""
-        if os.path.exists(path + ".partial"):
-            hint = " (a .partial file is there: that collection was interrupted)"
-        raise UserError(f"no dataset at {path}{hint}; create it with "
-                        f"`python 01_data.py collect --task <task>`.")
-    try:
-        f = Dataset(path, "r")
-    except OSError as e:
-        raise UserError(f"{path} is not a readable HDF5 file ({e}); make the dataset again (collect or generate "
-                        f"with --overwrite moves this one aside) or pass another --dataset.")
+    """Open and check a dataset; a clear error if the file is missing, damaged or malformed (common/hdf5.py)."""
+    f = hdf5.open_file(path, make="`python 01_data.py collect --task <task>`")
     try:
         check_layout(f, path)
     except UserError:
@@ -235,8 +202,8 @@ def open_dataset(path):
         raise
     except Exception as e:
         f.close()
-        if hdf5_error(e):
-            raise damaged(path, e) from e
+        if hdf5.hdf5_error(e):
+            raise hdf5.damaged(path, e) from e
         raise
     return f
 
