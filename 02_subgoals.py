@@ -12,7 +12,8 @@ Sections
                    (Eq. 10); `parts`: what each of the ten policies conditions on
   2. UVD           distance-to-goal curve, RBF kernel smoothing, turning points
   3. Embeddings    VIP on frames (encoders/vip.py), or the normalised state when asked
-  4. Labelling     definitions -> a sidecar HDF5 next to the dataset (`label`); our rules for K and delta
+  4. Labelling     definitions -> a sidecar HDF5 next to the dataset (`label`; its file: common/sidecar.py);
+                   our rules for K and delta
   5. Variance      Eq. 3 (reconstructed) per definition and camera, table + bar plot (`variance`)
   6. Timeline      one demo's subgoal boundaries per definition, with frames (`plot`)
 
@@ -24,7 +25,6 @@ Run (100 Coffee demos, state-only, a 2-core laptop CPU)
 Imports 01_data.py and encoders/vip.py; imported by 03_cvae.py and later chapters.
 """
 import importlib
-import json
 import os
 from dataclasses import dataclass, field
 from typing import Annotated
@@ -35,6 +35,7 @@ import tyro
 from sklearn.cluster import KMeans
 
 from common import artifacts, cli
+from common.sidecar import load_labels, sidecar_info, sidecar_path, write_sidecar  # noqa: F401 (the labels' file)
 from encoders import vip
 
 data = importlib.import_module("01_data")
@@ -278,21 +279,9 @@ def needs_embedder(defs, cfg):
     return any(c in VISUAL for c in defs) or ("time-2" in defs and cfg.segments == 0)
 
 
-def sidecar_path(dataset):
-    return os.path.splitext(dataset)[0] + ".subgoals.hdf5"
-
-
 def fingerprint(dataset, cfg):
     """What the labels depend on: the dataset's content and every parameter of cfg but the worker count."""
     return {"dataset": artifacts.fingerprint(dataset), **{k: v for k, v in vars(cfg).items() if k != "workers"}}
-
-
-def sidecar_info(path):
-    """(fingerprint, definitions present) of a sidecar, or None; a corrupted one is moved aside."""
-    def reader(p):
-        with h5py.File(p, "r") as f:
-            return json.loads(f.attrs["fingerprint"]), list(f["idx"])
-    return artifacts.read(path, reader, "subgoal sidecar")
 
 
 def label_all(demos, dataset, cfg, defs=SINGLE, device="cpu"):
@@ -358,41 +347,6 @@ def check_inputs(dataset, demos, defs, cfg):
             raise data.UserError(f"{dataset}: {short[0]} has not one state per action, so its frames cannot be "
                                  f"rendered for the visual subgoals; remake the dataset, or choose a policy "
                                  f"without visual-I/II.")
-
-
-def write_sidecar(path, fp, labels, extra):
-    tmp = path + ".partial"
-    artifacts.room_for(tmp, sum(np.asarray(x).nbytes for per_demo in [*labels.values(), extra["uvd_points"],
-                                                                      extra["embedding"]] for x in per_demo.values()))
-    with h5py.File(tmp, "w") as f:
-        f.attrs["fingerprint"], f.attrs["embedder"] = json.dumps(fp), extra["embedder"]
-        f.attrs["segments"], f.attrs["delta"] = extra["segments"], extra["delta"]   # as used (a rule's value)
-        groups = [(f"idx/{c}", idx, np.int64) for c, idx in labels.items()]
-        for group, per_demo, dtype in groups + [("uvd_subgoals", extra["uvd_points"], np.int64),
-                                                ("embedding", extra["embedding"], np.float32)]:
-            for n, x in per_demo.items():
-                f.create_dataset(f"{group}/{n}", data=np.asarray(x, dtype))
-    os.replace(tmp, path)
-    rules = f", time-II K = {extra['segments']}, visual-II delta = {extra['delta']}" if extra["embedding"] else ""
-    print(f"wrote {path} ({len(labels['goal'])} demos: {', '.join(labels)}; embedder {extra['embedder']}{rules})")
-
-
-def load_labels(dataset, defs):
-    """{demo: idx (T, len(defs))} for a list of single definitions, e.g. `parts(policy)`,
-    from the sidecar (`label` writes it); column j is g_{defs[j]}."""
-    path = sidecar_path(dataset)
-    made = sidecar_info(path)
-    if made is None:
-        raise data.UserError(f"no subgoal labels at {path}; run `python 02_subgoals.py label {dataset}`.")
-    if made[0]["dataset"] != artifacts.fingerprint(dataset):
-        raise data.UserError(f"{path} was labelled from another version of {dataset}; run "
-                             f"`python 02_subgoals.py label {dataset}` again (05_train.py relabels by itself).")
-    if set(defs) - set(made[1]):
-        raise data.UserError(f"{path} has no {', '.join(sorted(set(defs) - set(made[1])))} labels yet; run "
-                             f"`python 02_subgoals.py label {dataset}` (05_train.py labels what a policy needs).")
-    with h5py.File(path, "r") as f:
-        return {n: np.stack([f[f"idx/{c}/{n}"][()] for c in defs], 1)
-                if defs else np.zeros((len(f[f"idx/goal/{n}"]), 0), np.int64) for n in f["idx/goal"]}
 
 
 # ============================================================================ 5. Variance

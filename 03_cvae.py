@@ -42,7 +42,7 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
-from common import cli
+from common import cli, scales
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -56,8 +56,8 @@ class Args:
     """latent size of l_t (Sec. IV-B: 64 in all methods)"""
     modes: cli.Count = 10
     """GMM prior modes (robomimic's default, learned weights)"""
-    hidden: cli.Sizes = (300, 400)
-    """MLP layer sizes of posterior, prior and decoder (robomimic's VAE defaults)"""
+    hidden: cli.Sizes = scales.PAPER["planner.hidden"]
+    """MLP layer sizes of posterior, prior and decoder (robomimic's VAE defaults: 300, 400; the course's: common/scales.py)"""
     beta: cli.NonNegative = 1.0
     """maximum KL weight reached in each annealing cycle (Eq. 11)"""
     cycles: cli.Count = 4
@@ -67,9 +67,9 @@ class Args:
     sigma: cli.Positive = 0.1
     """decoder standard deviation of the Gaussian likelihood (normalised units or pixels in [0, 1]); a
     DEVIATION: the paper does not give the decoder's likelihood, so it is a Gaussian of fixed std, not learnt"""
-    gan_weight: cli.NonNegative = 1.0
+    gan_weight: cli.NonNegative = scales.PAPER["planner.gan_weight"]
     """patch-GAN weight on the decoded subgoal frames (image obs, Sec. IV-B: "a GAN is incorporated"; the
-    paper gives no weight, 1 is pix2pix's; 0 turns it off)"""
+    paper gives no weight, 1 is pix2pix's; 0 turns it off, as the course scale does)"""
     vip_weight: cli.NonNegative = 1.0
     """VIP loss weight on the planner's frame embedding, for the time-I policy (image obs, Sec. IV-B)"""
 

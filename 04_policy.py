@@ -40,7 +40,7 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
-from common import cli
+from common import cli, scales
 
 data = importlib.import_module("01_data")
 subgoals = importlib.import_module("02_subgoals")
@@ -52,10 +52,10 @@ PROPRIO_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
 class Args:
     """The action policy's architecture, each robomimic's BC-RNN-GMM default (the paper's
     policy), once. 05_train.py nests this as `--policy-net.*`."""
-    hidden: cli.Count = 400
-    """LSTM hidden size, state observations (robomimic BC-RNN)"""
-    image_hidden: cli.Count = 1000
-    """LSTM hidden size, image observations (robomimic BC-RNN)"""
+    hidden: cli.Count = scales.PAPER["policy_net.hidden"]
+    """LSTM hidden size, state observations (robomimic BC-RNN: 400; the course's: common/scales.py)"""
+    image_hidden: cli.Count = scales.PAPER["policy_net.image_hidden"]
+    """LSTM hidden size, image observations (robomimic BC-RNN: 1000)"""
     layers: cli.Count = 2
     """LSTM layers (robomimic BC-RNN)"""
     modes: cli.Count = 5

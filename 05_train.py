@@ -15,15 +15,15 @@ their encoders jointly (the paper's; `--image-encoder joint`); the course scale 
 encoder and trains on its cached per-frame features (docs/models.md; `--image-encoder bc`: encoders/bc_encoder.py's).
 
 The configuration is one nested dataclass, the chapters' own `Args` inside (`subgoals`,
-`planner`, `policy_net`): each paper default lives once, in its chapter, and `--planner.modes
-5` reaches the model. `Args()` is the paper's; a scale is a set of overrides (docs/scales.md).
+`planner`, `policy_net`), so `--planner.modes 5` reaches the model. The sizes that differ between the
+course scale (`Args()`, the command line's default) and the paper's are one table, common/scales.py.
 
 Sections
   1. The configuration and its scales
   2. Preparation: collect the dataset and label subgoals when missing
   3. Training arrays and batches (flat arrays, one gather per batch)
   4. Models and the joint loss
-  5. Checkpoints (state_dicts + plain dicts, atomic, matched to the request), loss guard, plot
+  5. The networks that train (checkpoints and the loss guard: common/checkpoints.py)
   6. The training loop (one trainer per run folder; `--resume` continues bit for bit)
 
 Run
@@ -43,7 +43,9 @@ import torch
 from tqdm import tqdm
 
 import tasks
-from common import artifacts, cli
+from common import artifacts, cli, scales
+from common.checkpoints import (  # noqa: F401 (a run's checkpoint, kept steps and loss guard; 06 reads them here)
+    TrainingError, check_terms, crash_if_asked, kept_path, load_checkpoint, save_checkpoint)
 from datagen import mimicgen
 from encoders import bc_encoder, vip
 
@@ -63,27 +65,27 @@ class Args:
     """task name (docs/names.md; MimicGen's env names too)"""
     obs: str = "state"
     """state | image"""
-    image_encoder: str = "joint"
+    image_encoder: str = scales.COURSE["image_encoder"]
     """image obs: joint (the encoders train with the planner and policy, the paper's) | frozen (the dataset's VIP
     encoder, frozen, its per-frame features cached: a step costs about a state step; the course scale's) | bc (the
     same with an encoder pretrained by behaviour cloning on the dataset, encoders/bc_encoder.py; docs/models.md)"""
     policy: str = "pds-l1"
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too);
     bc-rnn, a baseline outside Table I (the goal policy without its goal)"""
-    scale: str = "paper"
-    """course (a 2-core laptop; the command line's default) | paper (the paper's sizes: this dataclass's defaults)"""
-    steps: cli.Count = 100_000
+    scale: str = scales.DEFAULT
+    """course (a 2-core laptop; these defaults) | paper (the paper's sizes); the sizes of each: common/scales.py"""
+    steps: cli.Count = scales.COURSE["steps"]
     """gradient steps"""
-    demos: cli.Count = 1000
+    demos: cli.Count = scales.COURSE["demos"]
     """demos to make when the dataset is missing (Sec. V-A: MimicGen's 1000)"""
     demos_from: str = "generated"
     """how a missing dataset is made: generated (MimicGen from datagen/teleop.py's 10 source demos, as the paper's) | scripted"""
-    batch: cli.Count = 100
-    """windows per step, state observations (robomimic)"""
+    batch: cli.Count = scales.COURSE["batch"]
+    """windows per step, state observations (robomimic: 100)"""
     image_batch: cli.Count = 16
     """windows per step, image observations"""
-    lr: cli.Positive = 1e-4
-    """Adam learning rate (robomimic)"""
+    lr: cli.Positive = scales.COURSE["lr"]
+    """Adam learning rate (robomimic: 1e-4)"""
     train_latent: str = "prior"
     """the l_t the policy reads in training: prior (a sample of p(l | s_t, g), as it acts; our measured choice,
     docs/models.md) | posterior (a sample of q, its gradient reaching q: the design contract's reading of Fig. 1) | detached"""
@@ -110,25 +112,14 @@ class Args:
     device: str = "cpu"
     """cpu | cuda"""
     subgoals: SubgoalArgs = field(default_factory=SubgoalArgs)      # 02_subgoals.Args
-    planner: PlannerArgs = field(default_factory=PlannerArgs)        # 03_cvae.Args
-    policy_net: PolicyArgs = field(default_factory=PolicyArgs)       # 04_policy.Args
+    planner: PlannerArgs = field(default_factory=lambda: scales.course(PlannerArgs, "planner"))        # 03_cvae.Args
+    policy_net: PolicyArgs = field(default_factory=lambda: scales.course(PolicyArgs, "policy_net"))    # 04_policy.Args
     bc: BCArgs = field(default_factory=BCArgs)                       # bc_encoder.Args (--image-encoder bc)
 
 
-# The scales (docs/scales.md) as overrides of the paper's configuration, nested as Args is.
-SCALES = {  # DEVIATION: course, so that the main command finishes on a 2-core laptop in ~10 minutes
-    "paper": {},
-    "course": {"steps": 5000, "lr": 1e-3, "demos": 100, "batch": 64, "image_encoder": "frozen",
-               "planner": {"hidden": (256, 256), "gan_weight": 0.0},
-               "policy_net": {"hidden": 256, "image_hidden": 400}},
-}
-
-
 def at_scale(scale, cls=None, **changes):
-    """The configuration of a scale (cls: Args or a dataclass extending it, as 06's), then `changes`."""
-    if scale not in SCALES:
-        raise UserError(f"unknown scale {scale!r}; choose one of: {', '.join(SCALES)}.")
-    return cli.override(cli.override((cls or Args)(), SCALES[scale]), {"scale": scale, **changes})
+    """The configuration at a scale (common/scales.py; cls: Args or a dataclass extending it, as 06's), then `changes`."""
+    return scales.at_scale(scale, cls or Args, **changes)
 
 
 TRAIN_LATENTS = cvae.LATENTS[:3]    # posterior, detached, prior ("mode" is the rollouts' latent, for validation)
@@ -162,10 +153,6 @@ def with_paths(args):
             f"{'' if args.demos_from == 'generated' else '_scripted'}")
     return dataclasses.replace(args, dataset=args.dataset or os.path.join("data", f"{name}.hdf5"),
                                run=args.run or os.path.join("runs", args.task, args.obs, args.scale, args.policy + variant))
-
-
-class TrainingError(UserError):
-    """A run that cannot go on (the message says why, what is kept and what to do)."""
 
 
 # ============================================================================ 2. Preparation
@@ -312,7 +299,7 @@ def joint_loss(models, batch, beta, args, latent=None):
     return total + pol_loss, terms, d_loss
 
 
-# ============================================================================ 5. Checkpoints, guard, logs
+# ============================================================================ 5. Which networks train (checkpoints: common/checkpoints.py)
 def built(models):
     """The networks this configuration uses (`build_models` gives None for the others)."""
     return [m for m in models.values() if m is not None]
@@ -320,46 +307,6 @@ def built(models):
 
 def trainable(models):
     return [p for k in ("planner", "goal_encoder", "policy") if models[k] is not None for p in models[k].parameters()]
-
-
-def save_checkpoint(path, models, opts, args, dims, stats, env_args, step, rng):
-    """State_dicts and plain dicts (weights_only loads), atomically; 06's `Agent` rebuilds the nets from `args`."""
-    ckpt = {"step": step, "args": dataclasses.asdict(args), "dims": dims, "env_args": env_args,
-            "dataset_fingerprint": artifacts.fingerprint(args.dataset),
-            "stats": {k: {"mean": v["mean"].tolist(), "std": v["std"].tolist()} for k, v in stats.items()},
-            "models": {k: m.state_dict() for k, m in models.items() if m is not None},
-            "opts": {k: o.state_dict() for k, o in opts.items()},
-            "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}}
-    artifacts.torch_save(path, ckpt)
-
-
-def kept_path(run, step):
-    """Where --keep-every keeps the run's checkpoint of `step`."""
-    return os.path.join(run, f"checkpoint_{step}.pt")
-
-
-def load_checkpoint(path, device="cpu"):
-    """A checkpoint, checked; a corrupted or outdated one is moved aside and named."""
-    ckpt = artifacts.read(path, lambda p: torch.load(p, map_location=device, weights_only=True), "checkpoint")
-    if ckpt is None:
-        raise UserError(f"no checkpoint at {path}; train one with `python 05_train.py` (see --help).")
-    if "dataset_fingerprint" not in ckpt:
-        raise UserError(f"{path} was written by an older version of 05_train.py: moved aside to "
-                        f"{artifacts.set_aside(path, 'outdated')}; rerun to retrain.")
-    ckpt["stats"] = {k: {"mean": np.array(v["mean"]), "std": np.array(v["std"])} for k, v in ckpt["stats"].items()}
-    return ckpt
-
-
-def check_terms(terms, step, ckpt_path, limit=1e6):
-    """The loss terms as floats; a NaN or exploding one stops the run, naming the term and the step (the last
-    checkpoint is good)."""
-    terms = {k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in terms.items()}
-    for name, v in terms.items():
-        if not np.isfinite(v) or abs(v) > limit:
-            kept = f"the last good checkpoint {ckpt_path} is kept" if os.path.exists(ckpt_path) else "no checkpoint was written yet"
-            raise TrainingError(f"loss term '{name}' is {v:.3g} at step {step}; {kept}; "
-                                f"lower --lr (or --planner.beta) and rerun with --resume.")
-    return terms
 
 
 # ============================================================================ 6. Training loop
@@ -518,12 +465,6 @@ class Log:
         bar.set_postfix(nll=f"{row['policy_nll']:.2f}", **({"recon": f"{row['recon']:.1f}"} if "recon" in row else {}))
 
 
-def crash_if_asked(step, env="PDS_TEST_CRASH_AT"):
-    """Tests only: the process dies abruptly, with no clean-up, when step `$PDS_TEST_CRASH_AT` starts."""
-    if os.environ.get(env) and step == int(os.environ[env]):
-        os._exit(137)
-
-
 VALID_LATENTS = {"posterior": "valid_nll_posterior", "mode": "valid_nll_mode", "prior": "valid_nll_sample"}
 
 
@@ -547,14 +488,9 @@ def valid_nll(models, valid, starts, args):
     return out
 
 
-def scaled(cls, argv):
-    """The command line's starting configuration: the scale --scale names (course if none)."""
-    return at_scale(cli.flag(argv, "--scale", "course"), cls)
-
-
 def main(args):
     return train(resolve(args))
 
 
 if __name__ == "__main__":
-    cli.run(main, Args, defaults=scaled)
+    cli.run(main, Args, defaults=scales.from_argv)

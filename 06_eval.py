@@ -17,34 +17,29 @@ fluctuates when that progress drops by more than eta; a dual policy's step count
 either subgoal fluctuates.
 
 Sections
-  1. A cell's success from its records (the results store, one JSON record per task x obs x policy x seed
-     x scale, is common/records.py)
+  1. A cell's success from its records (the results store: common/records.py)
   2. The agent: a trained checkpoint as a policy (the prior's latent, re-planned every step)
-  3. One rollout: the expert's goal (a failed expert run is redrawn), restart, agent; fluctuation
+  3. One rollout: the trial's goal (its seeded expert or generator runs: datagen/goals.py), restart, agent
   4. Worker processes
   5. Evaluate a cell; the main command (trains what is missing first)
-  6. Sweep (local, or on Ray: common/raysweep.py), Table I (Markdown + heat-map PNG, average rows), the
-     paper's claims C1, C2, C4 and the fluctuation summary (paper/claims.py); videos (paper/videos.py)
+  6. Sweep (local, or on Ray: common/raysweep.py); videos (drawn by paper/videos.py)
 
 Run
   python 06_eval.py --policy pds-l1      # the main command: generate the data, label, train, evaluate
   -> pds-l1  coffee  state  success 0.30 +- 0.11  (3 seeds x 20 rollouts; ...)   ~21 min on 2 cores, fresh clone
-  python 06_eval.py sweep --tasks coffee,threading --policies all --obs state
-  python 06_eval.py sweep --backend ray --address HOST:6379 ...   # each cell a Ray task (common/raysweep.py)
+  python 06_eval.py sweep --tasks coffee,threading --policies all   # --backend ray: each cell a Ray task
   python -m paper.table1                 # Table I from the records: results/table.md, results/table.png
   python 06_eval.py --policy pds-l1 --video 2   # results/videos/*.mp4
   Every flag of 05_train.py works here too (`--planner.modes 5`): a cell is trained first.
 
-Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py, datagen/mimicgen.py, common/trial_goals.py, encoders/bc_encoder.py
-(paper/table1.py for `table`, paper/videos.py for --video, common/raysweep.py for --backend ray); imported by 07.
+Imports 01_data.py, 02_subgoals.py, 04_policy.py, 05_train.py and the support folders (datagen/goals.py, the trial
+goals; common/records.py, the results store); imported by 07, 08 and paper/ (Table I: python -m paper.table1).
 """
 import contextlib
 import dataclasses
 import importlib
-import json
 import multiprocessing as mp
 import os
-import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -55,10 +50,12 @@ import torch
 from tqdm import tqdm
 
 import tasks
-from common import artifacts, cli, raysweep, trial_goals
+from common import artifacts, cli, raysweep, scales, trial_goals
 from common.records import (  # noqa: F401 (the results store; a cell's success from its records is this chapter's)
     LATER, RECORD, cell_path, check_results, load_cells, read_record, record_key)
 from datagen import mimicgen
+from datagen.goals import (  # noqa: F401 (each trial's seeded draws and goal runs)
+    GEN_DRAWS, MAX_DRAWS, SEED_TAG, expert_final, first_success, generated_final, generation_of, initial_state, trial_seed)
 from encoders import bc_encoder, vip
 from paper import videos
 
@@ -73,9 +70,9 @@ UserError = data.UserError
 class Args(training.Args):
     """`eval` (the default): train the cell if needed (every flag of 05_train.py applies),
     then run its seeded rollouts; success mean +- std over seeds."""
-    seeds: cli.Count = 5
+    seeds: cli.Count = scales.COURSE["seeds"]
     """evaluation seeds (Sec. V-D: 5)"""
-    rollouts: cli.Count = 100
+    rollouts: cli.Count = scales.COURSE["rollouts"]
     """rollouts per seed (Sec. V-D: 100)"""
     workers: cli.Natural = 0
     """worker processes for rollouts and collection (0: all cores); results do not depend on it"""
@@ -109,15 +106,9 @@ class Sweep(Args):
     """--backend ray: the cluster's address (`ray start --head` prints it); empty: a local Ray instance"""
 
 
-EVAL_SCALES = {"paper": {}, "course": {"seeds": 3, "rollouts": 20}}   # on top of 05's SCALES
-SEED_TAG = 2026                                   # keeps evaluation draws apart from collection's
-MAX_DRAWS = 20                                    # an expert failing this often in a row: a broken expert
-GEN_DRAWS = 100                                   # generation fails more often (HammerCleanup: 3 in 4)
-
-
 def at_scale(scale, cls=Args, **changes):
-    """An evaluation configuration at a scale: 05's overrides, then the seeds x rollouts."""
-    return training.at_scale(scale, cls, **{**EVAL_SCALES.get(scale, {}), **changes})
+    """An evaluation configuration at a scale (common/scales.py: 05's sizes and the seeds x rollouts)."""
+    return scales.at_scale(scale, cls, **changes)
 
 
 # ============================================================================ 1. A cell's success (its records: common/records.py)
@@ -246,17 +237,6 @@ def cdist_mm(q, frames_aug):
     return torch.cat([q.mul(-2), norm, torch.ones_like(norm)], -1).matmul(frames_aug.mT).clamp_min_(0).sqrt_()
 
 
-def trial_seed(seed, i, draw=0):
-    """The seed of trial (seed, i)'s draw `draw`: its initial state and its expert run depend on nothing else."""
-    return [seed, i, draw, SEED_TAG]
-
-
-def initial_state(env, seed, i, draw=0):
-    """Reset the env to trial (seed, i)'s initial state, draw `draw` (01's run_episode draws the same)."""
-    env.rng = np.random.default_rng([*trial_seed(seed, i, draw), 0])
-    return env.reset()
-
-
 def trial_goal(env, task, seed, i, expert_env=None, goals=None, gen=None):
     """Trial (seed, i)'s goal and draw: the last stored frame of the expert's episode, recorded as a
     demo is (01's run_episode), the frame a training goal is (docs/evaluation.md). A failed expert
@@ -276,57 +256,6 @@ def trial_goal(env, task, seed, i, expert_env=None, goals=None, gen=None):
     initial_state(env, seed, i, draw)                 # the same scene in `env`, then the goal's state, rendered
     obs = data.reset_to(env, state)
     return {k: obs[k] for k in [*low, *data.IMAGE_KEYS] if k in obs}, draw
-
-
-def first_success(runner, seed, i, episode, draws, who, check):
-    """(draw, last stored state, last stored observation) of trial (seed, i)'s first draw d = 0, 1, ...
-    whose episode(d) succeeds, run at the task's own horizon; if `draws` all fail, an error naming `who`
-    failed and what to `check`."""
-    horizon, runner.horizon = runner.horizon, type(runner).horizon_default   # the goal's run has the task's horizon
-    try:
-        for draw in range(draws):
-            ep = episode(draw)
-            if ep["success"]:
-                return draw, ep["states"][-1], {k: v[-1] for k, v in ep["obs"].items()}
-    finally:
-        runner.horizon = horizon
-    raise RuntimeError(f"{who} failed {draws} draws in a row for trial ({seed}, {i}); {check}.")
-
-
-def expert_final(runner, task, seed, i):
-    """(draw, last stored state, last stored observation) of the expert's first successful draw."""
-    episode = lambda draw: data.run_episode(task, trial_seed(seed, i, draw), images=runner.use_camera_obs,
-                                            camera_size=runner.camera_heights[0], env=runner)[0]
-    return first_success(runner, seed, i, episode, MAX_DRAWS, "the scripted expert",
-                         "check the task's expert with bench/expert_success.py")
-
-
-def generated_final(runner, task, seed, i, gen):
-    """(draw, last stored state, last stored observation) of the first successful MimicGen attempt from trial
-    (seed, i)'s initial state, draw 0, 1, ...: the goal drawn the way the training demos were made.
-    mimicgen.generate_episode seeds its scene as initial_state does, so each draw starts where its rollout
-    will; its other draws (segment offsets, source choice, noise) come from the same trial seed."""
-    sources, opts = gen
-    episode = lambda draw: mimicgen.generate_episode(runner, task, sources, trial_seed(seed, i, draw),
-                                                     images=runner.use_camera_obs, **opts)
-    return first_success(runner, seed, i, episode, GEN_DRAWS, "MimicGen",
-                         "check the task's generation with `python -m datagen.mimicgen`")
-
-
-def generation_of(dataset, task):
-    """The sources file and options a generated dataset was made with (its data.attrs['mimicgen'] record;
-    the sources lie beside it, as `generate` puts them), checked by content."""
-    with data.open_dataset(dataset) as f:
-        made = f["data"].attrs.get("mimicgen")
-    if made is None:
-        raise UserError(f"--goal-source generated draws goals as {dataset}'s demos were generated, but that "
-                        f"file was not generated here; pass --goal-source expert or a generated --dataset.")
-    made = json.loads(made)
-    source = os.path.join(os.path.dirname(os.path.abspath(dataset)), made["source"])
-    if not os.path.exists(source) or artifacts.fingerprint(source) != made["source_fingerprint"]:
-        raise UserError(f"{source}, the sources {dataset} was generated from, is missing or has changed; "
-                        f"--goal-source generated needs them (or pass --goal-source expert).")
-    return source, {k: made[k] for k in ("noise", "interpolation_steps", "selection", "per_subtask")}
 
 
 def rollout(env, task, agent, seed, i, progress_map=None, on_step=None, expert_env=None, goals=None, gen=None):
@@ -557,11 +486,6 @@ def write_videos(args, ckpt):
         print(f"wrote {path}")
 
 
-def scaled(cls, argv):
-    """The starting configuration of `eval` and `sweep`: 05's for the --scale named, plus ours."""
-    return at_scale(training.scaled(cls, argv).scale, cls)
-
-
 def main(args):
     if isinstance(args, Sweep):
         return sweep(args)
@@ -573,4 +497,4 @@ def main(args):
 
 if __name__ == "__main__":   # run as 06_eval, not __main__: a Ray sweep's cells and workers find it by that name
     me = importlib.import_module("06_eval")
-    cli.run(me.main, {"eval": me.Args, "sweep": me.Sweep}, default="eval", defaults=me.scaled)
+    cli.run(me.main, {"eval": me.Args, "sweep": me.Sweep}, default="eval", defaults=scales.from_argv)

@@ -55,12 +55,13 @@ import importlib
 import math
 import os
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 
 import tasks
-from common import artifacts, cli
+from common import artifacts, cli, scales
 from datagen import mimicgen
 from encoders import bc_encoder, vip
 from paper import claims, table1
@@ -78,14 +79,21 @@ UserError = data.UserError
 class Args(evaluation.Args):
     """`eval` (the default): train one policy on the mixture of the tasks (if needed), then run its
     seeded rollouts on each task; prints the per-task table and the average, the paper's beside."""
+    scale_rows: ClassVar[dict] = scales.MULTITASK    # the multi-task cell's rows of the scale table
     task: str = "multi"
     """the multi-task cell (its tasks: --tasks)"""
     obs: str = "image"
     """image (the paper's: both cameras through the mixture's frozen encoder) | state (beyond the paper: padded)"""
     tasks: str = "all"
     """comma-separated tasks of the mixture, or all (the seven of Table I)"""
+    seeds: cli.Count = scales.MULTITASK_COURSE["seeds"]
+    """evaluation seeds per task (Sec. V-E: 300 rounds, here 3 seeds)"""
+    rollouts: cli.Count = scales.MULTITASK_COURSE["rollouts"]
+    """rollouts per seed and task (Sec. V-E: 100)"""
+    image_encoder: str = scales.MULTITASK_COURSE["image_encoder"]
+    """frozen (the mixture's VIP encoder) | bc (one pretrained by behaviour cloning on the mixture); DEVIATION above"""
     factor: cli.Natural = 0
-    """episodes in all, and l_t's width, as a multiple of a single task's (0: the scale's, MULTI_SCALES)"""
+    """episodes in all, and l_t's width, as a multiple of a single task's (0: the scale's: the number of tasks, or 10)"""
     data_dir: str = "data"
     """folder of the member datasets (05's names) and of the mixture's manifest and encoder"""
 
@@ -109,11 +117,7 @@ class Table:
 
 MIMICGEN_TASKS = tuple(sorted(("coffee", "coffee_preparation", "hammer_cleanup", "kitchen", "mug_cleanup",
                                "three_piece_assembly", "threading")))     # Table I's rows, in a mixture's order
-# On top of 06's scales. factor 0: the number of tasks (course, DEVIATION above) or 10 (paper).
-# "Each policy is evaluated in each environment over 300 rounds": 3 seeds x 100 (paper); 3 x 10 (course).
-# DEVIATION: frozen features at both scales (the joint encoders do not fit here, see above).
-MULTI_SCALES = {"course": {"rollouts": 10, "image_encoder": "frozen"},
-                "paper": {"seeds": 3, "rollouts": 100, "image_encoder": "frozen"}}
+# factor 0: the number of tasks (course, DEVIATION above) or PAPER_FACTOR (paper); the other sizes: common/scales.py
 BC_FRAMES = 8000    # each task's share of the shared BC encoder's training frames (equal, and bounded in memory)
 PAPER_FACTOR = 10
 PAPER_FIRST = ("goal", "time-1", "pds-v1", "pds-l1")   # the four Sec. V-E gives numbers for, run first
@@ -122,7 +126,7 @@ PAPER = {"goal": "0.23 ± 0.03", "time-1": "0.29 ± 0.03", "pds-v1": "0.38 ± 0.
 
 
 def at_scale(scale, cls=Args, **changes):
-    return evaluation.at_scale(scale, cls, **{**MULTI_SCALES.get(scale, {}), **changes})
+    return scales.at_scale(scale, cls, **changes)
 
 
 def resolve(args):
@@ -457,8 +461,8 @@ def sweep(args):
     return {p: evaluate(cli.narrow(Args, args, policy=p)) for p in sweep_order(args.policies)}   # eval's own keys
 
 
-def scaled(cls, argv):
-    return at_scale(cli.flag(argv, "--scale", "course"), cls) if cls in (Args, Sweep) else None
+def scaled(cls, argv):   # `table` has no scale
+    return scales.from_argv(cls, argv) if cls in (Args, Sweep) else None
 
 
 def main(args):

@@ -26,13 +26,14 @@ from common import artifacts  # noqa: E402
 from datagen import mimicgen  # noqa: E402
 import tasks  # noqa: E402
 
+data = importlib.import_module("01_data")
+
 SEVEN = ("coffee", "threading", "three_piece_assembly", "mug_cleanup", "hammer_cleanup", "kitchen",
          "coffee_preparation")
 
 
 def lengths(path):
     """The lengths of a file's successful demos (every mask but `failed`)."""
-    data = importlib.import_module("01_data")
     with data.open_dataset(path) as f:
         names = [n for k, v in data.masks(f).items() if k != "failed" for n in v]
         return np.array([f["data"][n]["actions"].shape[0] for n in names])
@@ -59,7 +60,7 @@ def measure(task, workers, out):
     before = artifacts.read_json(kept) if os.path.exists(kept) else None
     if before and before["fingerprints"]["generated"] == fp:    # a file measured again keeps the times of its making
         times = {**before["seconds"], **times}
-    with importlib.import_module("01_data").open_dataset(made) as f:
+    with data.open_dataset(made) as f:
         gen = json.loads(f["data"].attrs["mimicgen"])
     rec = {"task": task, "horizon": horizon, "sources": describe(lengths(source), horizon),
            "source_operator": gen.get("source_operator", {}).get("name", "unrecorded"),
@@ -92,10 +93,7 @@ def report(out):
 
 def plot(recs, path):
     """Each task's generated and source lengths as fractions of its horizon, MimicGen D0's mean beside."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+    fig, ax = artifacts.pyplot().subplots(figsize=(8, 3.6))
     for i, r in enumerate(recs):
         for dx, part, colour in ((-0.18, "sources", "tab:grey"), (0.18, "generated", "tab:blue")):
             x = np.array(r[part]["lengths"]) / r["horizon"]

@@ -20,16 +20,19 @@ import time
 
 import numpy as np
 
+import torch
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("MUJOCO_GL", "egl")
+import tasks  # noqa: E402
+
+E = importlib.import_module("06_eval")
+T = importlib.import_module("05_train")
 
 
 def worker(job):
     ckpt, task, steps, use_agent = job
-    import torch
     torch.set_num_threads(1)
-    import tasks
-    E = importlib.import_module("06_eval")
     env = tasks.make(task)
     agent = E.Agent(ckpt) if use_agent else None
     goal = E.initial_state(env, 0, 0)
@@ -74,7 +77,6 @@ def main():
     p.add_argument("--rounds", type=int, default=3)
     a = p.parse_args()
     if not os.path.exists(a.checkpoint):
-        T = importlib.import_module("05_train")
         tmp = tempfile.mkdtemp()
         data = "data/coffee.hdf5" if os.path.exists("data/coffee.hdf5") else os.path.join(tmp, "coffee.hdf5")
         T.train(T.at_scale("course", task=a.task, policy="pds-l1", run=tmp, steps=1, demos=4, dataset=data))

@@ -40,8 +40,13 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("MUJOCO_GL", "egl")
+import tasks  # noqa: E402
+from encoders import bc_encoder  # noqa: E402
+
 D = importlib.import_module("01_data")
 T = importlib.import_module("05_train")
+E = importlib.import_module("06_eval")
+speed = importlib.import_module("bench.eval_speed")
 
 
 def train_step(args):
@@ -62,7 +67,6 @@ def train_step(args):
 
 def bc_update(dataset, demos=20):
     """A function doing one update of bc_encoder's pretraining (the course's settings) on `demos` demos."""
-    from encoders import bc_encoder
     cfg = T.at_scale("course", obs="image").bc
     got = bc_encoder.dataset_demos(dataset)
     a = bc_encoder.arrays({n: got[n] for n in list(got)[:demos]})
@@ -84,8 +88,6 @@ def rollout_worker(job):
     s per goal rendered) in one process."""
     ckpt, task, steps = job
     torch.set_num_threads(1)
-    import tasks
-    E = importlib.import_module("06_eval")
     Env, _ = tasks.get(task)
     env, plain = Env(use_camera_obs=True), Env(use_camera_obs=False)
     agent = E.Agent(ckpt)
@@ -95,7 +97,6 @@ def rollout_worker(job):
     t0 = time.perf_counter()
     E.trial_goal(env, task, 0, 0)
     t_slow = time.perf_counter() - t0
-    speed = importlib.import_module("bench.eval_speed")
     out = [speed.env_seconds(E, env, agent if use_agent else None, goal, steps) / steps for use_agent in (True, False)]
     return (*out, t_fast, t_slow)
 
@@ -135,7 +136,6 @@ def main():
     with mp.get_context("spawn").Pool(a.workers) as pool:
         outs = [pool.map(rollout_worker, [(ckpt, a.task, a.env_steps)] * a.workers) for _ in range(a.rounds)]
     agent, rand, fast, slow = np.min(np.array([np.max(o, 0) for o in outs]), 0)   # slowest worker, best round
-    import tasks
     H, cell_steps, n_roll = tasks.get(a.task)[0].horizon_default, cfg["features"].steps, 60
     train_min = cell_steps * best["features"] / 60
     eval_min = n_roll * (fast + H * agent) / a.workers / 60

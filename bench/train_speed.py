@@ -26,6 +26,7 @@ import torch.distributions as td
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 D = importlib.import_module("01_data")
 P = importlib.import_module("04_policy")
+S = importlib.import_module("02_subgoals")
 T = importlib.import_module("05_train")
 
 
@@ -85,7 +86,6 @@ def main():
         tmp = tempfile.mkdtemp()
         a.dataset = os.path.join(tmp, "coffee.hdf5")
         D.collect(D.Args(task="coffee", n=4, workers=2, out=a.dataset))
-    S = importlib.import_module("02_subgoals")
     S.label(a.dataset, S.Args())
     policy_step, batch_step, cfg, dims = project_steps(a.dataset, "goal")
     full_step, _, _, _ = project_steps(a.dataset, "pds-l1")

@@ -19,8 +19,8 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
 - `pyplot()` / `save_figure(fig, path)` / `heatmap(...)`: figures go to files (matplotlib's Agg
   backend); `heatmap` draws Table I's grid of rates, `plot_losses` a run's training curves.
 
-Imported by 01_data.py and later chapters; imports the standard library and tasks' UserError
-(numpy and matplotlib only to draw).
+Imported by 01_data.py and later chapters; imports tasks' UserError, numpy, torch (to save) and
+matplotlib (on its Agg backend, to draw).
 """
 import contextlib
 import csv
@@ -34,9 +34,17 @@ import pickle
 import re
 import shutil
 import signal
+import importlib.metadata as md
 import subprocess
 import sys
 import time
+
+import matplotlib
+import numpy as np
+import torch
+
+matplotlib.use("Agg")                  # figures go to files: no display needed
+import matplotlib.pyplot as plt  # noqa: E402
 
 from tasks import UserError
 
@@ -231,7 +239,6 @@ class Journal:
 
 def torch_save(path, obj):
     """torch.save, atomically (a crash leaves the old file or none, never half of one)."""
-    import torch
     torch.save(obj, path + ".partial")
     os.replace(path + ".partial", path)
 
@@ -275,9 +282,8 @@ def machine(threads=None):
     """What a record ran on: the CPU's model, its core count, torch's thread count (`threads`, else torch's
     own setting) and the simulator's and learner's versions. The same clone makes other bytes on another
     CPU type (docs/data.md), so a record says which."""
-    import importlib.metadata as md
     if threads is None:
-        threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
+        threads = torch.get_num_threads()
     cpu = "unknown"
     try:
         with open("/proc/cpuinfo") as f:
@@ -295,9 +301,6 @@ def machine(threads=None):
 
 def pyplot():
     """matplotlib's pyplot on the Agg backend: figures go to files, no display needed."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     return plt
 
 
@@ -311,7 +314,6 @@ def save_figure(fig, path, dpi=110, say=True):
 
 def heatmap(grid, cols, rows, path, title):
     """A rows x cols grid of rates in [0, 1] as a labelled heat-map PNG (NaN cells left blank)."""
-    import numpy as np
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(1.1 * len(cols) + 2, 0.5 * len(rows) + 1.5))
     ax.imshow(grid, cmap="viridis", vmin=0, vmax=1, aspect="auto")
@@ -327,7 +329,6 @@ def heatmap(grid, cols, rows, path, title):
 
 def plot_losses(csv_path, png_path):
     """A run's losses.csv as one panel per term (the validation NLLs, one per latent, share a panel)."""
-    import numpy as np
     plt = pyplot()
     with open(csv_path) as f:
         rows = list(csv.DictReader(f))

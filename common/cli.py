@@ -26,6 +26,7 @@ import sys
 import typing
 from typing import Annotated
 
+import torch
 import tyro
 
 from common import artifacts
@@ -111,7 +112,6 @@ def narrow(cls, args, **changes):
 def check_device(args):
     device = getattr(args, "device", "cpu")
     if device.startswith("cuda"):
-        import torch
         if not torch.cuda.is_available():
             raise UserError(f"--device {device} asked for, but this machine has no CUDA device; use --device cpu.")
 

@@ -1,11 +1,9 @@
 """The task registry: command-line name -> (env class, scripted expert class).
 
 Names as in docs/names.md. `make(name, **kw)` builds an env; `get(name)` gives both
-classes. Importing this package creates nothing and does not yet import robosuite; it
-defines `UserError`, the one exception for a user's bad input, and keeps robosuite's
-start-up chatter off the console (see `quiet_robosuite`).
+classes. The package defines `UserError`, the one exception for a user's bad input, and keeps
+robosuite's start-up chatter off the console (`quiet_robosuite`, before the task modules import robosuite).
 """
-import importlib
 import logging
 import os
 import tempfile
@@ -43,18 +41,28 @@ def quiet_robosuite():
 
 quiet_robosuite()
 
-# name -> (module, env class, expert class)
+from tasks.coffee import Coffee, CoffeeExpert  # noqa: E402 (robosuite is imported here, after its filter)
+from tasks.coffee_preparation import CoffeePreparation, CoffeePreparationExpert  # noqa: E402
+from tasks.hammer_cleanup import HammerCleanup, HammerCleanupExpert  # noqa: E402
+from tasks.kitchen import Kitchen, KitchenExpert  # noqa: E402
+from tasks.mug_cleanup import MugCleanup, MugCleanupExpert  # noqa: E402
+from tasks.needle_threading import Threading, ThreadingExpert  # noqa: E402
+from tasks.push import Push1, Push1Expert, Push2, Push2Expert  # noqa: E402
+from tasks.square import Square, SquareExpert  # noqa: E402
+from tasks.three_piece_assembly import ThreePieceAssembly, ThreePieceAssemblyExpert  # noqa: E402
+
+# name -> (env class, expert class)
 _REGISTRY = {
-    "coffee": ("tasks.coffee", "Coffee", "CoffeeExpert"),
-    "threading": ("tasks.needle_threading", "Threading", "ThreadingExpert"),
-    "three_piece_assembly": ("tasks.three_piece_assembly", "ThreePieceAssembly", "ThreePieceAssemblyExpert"),
-    "mug_cleanup": ("tasks.mug_cleanup", "MugCleanup", "MugCleanupExpert"),
-    "hammer_cleanup": ("tasks.hammer_cleanup", "HammerCleanup", "HammerCleanupExpert"),
-    "coffee_preparation": ("tasks.coffee_preparation", "CoffeePreparation", "CoffeePreparationExpert"),
-    "kitchen": ("tasks.kitchen", "Kitchen", "KitchenExpert"),
-    "square": ("tasks.square", "Square", "SquareExpert"),   # robosuite's NutAssemblySquare: the operator's calibration
-    "push1": ("tasks.push", "Push1", "Push1Expert"),        # the paper's real-world pushing study (Sec. V-F)
-    "push2": ("tasks.push", "Push2", "Push2Expert"),
+    "coffee": (Coffee, CoffeeExpert),
+    "threading": (Threading, ThreadingExpert),
+    "three_piece_assembly": (ThreePieceAssembly, ThreePieceAssemblyExpert),
+    "mug_cleanup": (MugCleanup, MugCleanupExpert),
+    "hammer_cleanup": (HammerCleanup, HammerCleanupExpert),
+    "coffee_preparation": (CoffeePreparation, CoffeePreparationExpert),
+    "kitchen": (Kitchen, KitchenExpert),
+    "square": (Square, SquareExpert),   # robosuite's NutAssemblySquare: the operator's calibration
+    "push1": (Push1, Push1Expert),      # the paper's real-world pushing study (Sec. V-F)
+    "push2": (Push2, Push2Expert),
 }
 
 
@@ -77,10 +85,7 @@ def resolve(name):
 
 def get(name):
     """(EnvClass, ExpertClass) for a task name; a clear error for an unknown one."""
-    key = resolve(name)
-    mod, env_cls, expert_cls = _REGISTRY[key]
-    m = importlib.import_module(mod)
-    return getattr(m, env_cls), getattr(m, expert_cls)
+    return _REGISTRY[resolve(name)]
 
 
 def make(name, **kwargs):

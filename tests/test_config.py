@@ -12,6 +12,7 @@ import sys
 import pytest
 import torch
 
+from common import scales
 from conftest import ROOT
 
 subgoals = importlib.import_module("02_subgoals")
@@ -19,6 +20,7 @@ cvae = importlib.import_module("03_cvae")
 gmm_rnn = importlib.import_module("04_policy")
 training = importlib.import_module("05_train")
 evaluation = importlib.import_module("06_eval")
+multitask = importlib.import_module("08_multitask")
 
 # The paper's (or its sources') defaults, by the chapter whose Args owns them. The names
 # in ALIASES are what the same number was called elsewhere before it had one home.
@@ -109,9 +111,13 @@ def test_each_paper_default_is_defined_in_exactly_one_place():
                    + glob.glob(os.path.join(ROOT, "bench", "*.py")))
     found = places(files)
     copies = []
+    prefix = {"03_cvae.py": "planner.", "04_policy.py": "policy_net."}
     for chapter, defaults in PAPER_DEFAULTS.items():
         for k, v in defaults.items():
             where = [(f, line) for f, line, name, value in found if name in ALIASES[k] and same(value, v)]
+            if prefix.get(chapter, "-") + k in scales.TABLE:   # a size of both scales: its one place is the table
+                assert scales.PAPER[prefix[chapter] + k] == v and not where, (chapter, k, where)
+                continue
             assert [f for f, _ in where].count(chapter) >= 1, (chapter, k)
             if len(where) != 1:             # the one place is the chapter's Args field
                 copies.append(f"{k} = {v} in {where}")
@@ -135,17 +141,26 @@ def test_the_checker_finds_a_second_copy():
         assert want in found, want
 
 
-def test_the_scales_are_overrides_of_the_chapter_defaults():
+def test_one_scale_table_gives_both_scales_and_the_defaults_agree():
     paper, course = training.at_scale("paper"), training.at_scale("course")
-    assert paper == dataclasses.replace(training.Args(), scale="paper")
+    # the course is every cell's default, as on the command line; the paper's sizes are the model chapters' own
+    assert course == training.Args() and training.Args().scale == scales.DEFAULT == "course"
+    assert evaluation.Args() == evaluation.at_scale("course") and multitask.Args() == multitask.at_scale("course")
     assert paper.planner == cvae.Args() and paper.policy_net == gmm_rnn.Args() and paper.subgoals == subgoals.Args()
+    assert (paper.steps, paper.demos, paper.batch, paper.lr) == (100_000, 1000, 100, 1e-4)
+    # 06's and 08's rows: Sec. V-D's 5 x 100 rollouts, Sec. V-E's 300 rounds per task
+    assert (evaluation.at_scale("paper").seeds, evaluation.at_scale("paper").rollouts) == (5, 100)
+    assert (evaluation.Args().seeds, evaluation.Args().rollouts) == (3, 20)
+    assert (multitask.at_scale("paper").seeds, multitask.at_scale("paper").rollouts, multitask.Args().rollouts) == (3, 100, 10)
+    assert multitask.at_scale("paper").image_encoder == multitask.Args().image_encoder == "frozen"
     changed = {f.name for f in dataclasses.fields(training.Args) if getattr(paper, f.name) != getattr(course, f.name)}
     assert changed == {"scale", "steps", "lr", "demos", "batch", "image_encoder", "planner", "policy_net"}
     assert (paper.image_encoder, course.image_encoder) == ("joint", "frozen")
     assert course.planner == dataclasses.replace(cvae.Args(), hidden=(256, 256), gan_weight=0.0)
     assert course.policy_net == dataclasses.replace(gmm_rnn.Args(), hidden=256, image_hidden=400)
     # a flag overrides the scale: the command line starts from at_scale, then parses
-    assert training.scaled(training.Args, ["--scale", "paper"]).steps == 100_000 and training.scaled(training.Args, []).steps == 5000
+    assert scales.from_argv(training.Args, ["--scale", "paper"]).steps == 100_000
+    assert scales.from_argv(training.Args, []).steps == 5000 and scales.from_argv(evaluation.Sweep, ["--scale=paper"]).seeds == 5
     with pytest.raises(training.UserError, match="unknown scale 'huge'"):
         training.at_scale("huge")
 

@@ -7,11 +7,15 @@ import os
 import subprocess
 import sys
 
+import imageio
+import mujoco
 import numpy as np
 import pytest
+import robosuite
 import torch
 
-from common import artifacts
+import tasks
+from common import artifacts, trial_goals
 from paper import claims, table1
 
 from conftest import ROOT
@@ -174,7 +178,6 @@ def test_rows_of_other_settings_are_named_by_what_differs():
 @pytest.mark.parametrize("dim", [45, 1323])       # a state vector; a 4x4-pooled 84x84 frame
 def test_nearest_frame_distances_are_torch_cdist_bitwise(dim):
     """ProgressMap's distances (cdist_mm, the frames' half built once) equal torch.cdist's, bit for bit."""
-    import torch
     g = torch.Generator().manual_seed(dim)
     frames = torch.rand(3000, dim, generator=g) * 4 - 2
     aug = evaluation.augmented(frames)
@@ -247,7 +250,6 @@ def test_clear_errors(tmp_path):
 
 @pytest.mark.slow
 def test_video_shows_observation_and_both_subgoals(tiny_run, tmp_path):
-    import imageio
     evaluation.write_videos(evaluation.at_scale("course", policy="pds-l1", video=1, horizon=6, results=str(tmp_path)), tiny_run)
     (path,) = [os.path.join(tmp_path, "videos", f) for f in os.listdir(tmp_path / "videos")]
     frames = [f for f in imageio.get_reader(path)]   # (list() trips on the reader's length hint)
@@ -261,7 +263,6 @@ def test_a_rollout_counts_the_plan_steps_its_episode_records(data):
     an agent that is the scripted expert of the trial's own draw for its first `stop` actions, then
     holds still, reaches the furthest step those signals show over s_1..s_stop; the whole expert
     reaches the plan's last step (success: the state after the last action, which no demo stores)."""
-    import tasks
     Env, Expert = tasks.get("push1")
     env = Env()
     _, draw = evaluation.trial_goal(env, "push1", 0, 2)
@@ -300,7 +301,6 @@ def test_trial_goal_is_a_demo_goal_and_failed_draws_are_redrawn(data, monkeypatc
     records from the same draw: the state before the final, succeeding action, as a training
     demo's goal, whatever the rollout horizon. A failed expert run is replaced by the next draw,
     the same whatever order the trials run in and whichever env runs them."""
-    import tasks
     Env, _ = tasks.get("push1")
     env = Env(horizon=30)                                         # rollouts shorter than the expert needs
     goal, draw = evaluation.trial_goal(env, "push1", 0, 3)
@@ -332,8 +332,6 @@ def test_trial_goal_is_a_demo_goal_and_failed_draws_are_redrawn(data, monkeypatc
 def test_stored_goals_are_the_computed_ones(tiny_run, data, tmp_path, monkeypatch):
     """trial_goals.Store: a trial's goal comes back from the store bitwise, with no expert run, and a
     rollout from a stored goal is the same rollout; a damaged file is recomputed; other code, another folder."""
-    import tasks
-    from common import trial_goals
     Env, _ = tasks.get("coffee")
     store = trial_goals.Store("coffee", evaluation.goal_code(), root=str(tmp_path))
     direct, d0 = evaluation.trial_goal(Env(), "coffee", 0, 1)
@@ -358,7 +356,6 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
     """An image trial's expert may run without cameras, its last stored state then rendered: every
     key of the goal observation, both cameras' frames included, is the one the rendered run stores;
     the env is left at the trial's initial scene for the rollout's own restart."""
-    import tasks
     Env, _ = tasks.get("coffee")
     env, plain = Env(use_camera_obs=True), Env(use_camera_obs=False)
     slow, d_slow = evaluation.trial_goal(env, "coffee", 0, 1)
@@ -368,7 +365,6 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
         np.testing.assert_allclose(fast[k], slow[k], atol=1e-9, err_msg=k)
     assert plain.horizon == Env.horizon_default
     # a goal stored by a state cell's trial, rendered for an image cell: the unrendered path's goal, bit for bit
-    from common import trial_goals
     store = trial_goals.Store("coffee", evaluation.goal_code(), root=str(tmp_path))
     evaluation.trial_goal(plain, "coffee", 0, 1, goals=store)
     stored, d_stored = evaluation.trial_goal(env, "coffee", 0, 1, goals=store)
@@ -380,8 +376,6 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
 def test_a_record_names_its_machine():
     """artifacts.machine against the sources it reads, taken here another way: the CPU's model line of
     /proc/cpuinfo, the core count, and the imported packages' own version strings."""
-    import mujoco
-    import robosuite
     m = artifacts.machine(3)
     assert m["threads"] == 3 and m["cores"] == os.cpu_count()
     assert (m["torch"], m["mujoco"], m["robosuite"]) == (torch.__version__, mujoco.__version__, robosuite.__version__)

@@ -128,7 +128,7 @@ def test_image_modality_joint_loss_has_every_term():
     frames = lambda *shape: torch.randint(0, 256, (*shape, 84, 84, 3), dtype=torch.uint8)
     for policy, n_sub, want in [("pds-l1", 2, {"recon", "kl", "gan", "policy_nll"}),
                                 ("time-1", 1, {"recon", "kl", "gan", "vip", "policy_nll"})]:
-        args = cli.override(training.Args(policy=policy, obs="image"), {
+        args = cli.override(training.Args(policy=policy, obs="image", image_encoder="joint"), {
             "planner": {"latent": 8, "modes": 3, "hidden": (16,), "gan_weight": 0.1},
             "policy_net": {"image_hidden": 16, "layers": 1, "modes": 2}})
         models = training.build_models(args, {"obs_dim": 20, "proprio_dim": 9})

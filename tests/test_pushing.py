@@ -3,9 +3,13 @@ table's counts against the trial records, the cache, the Fig. 5 figure, and clea
 import dataclasses
 import importlib
 import os
+
+import h5py
+import matplotlib.image
 import pytest
 
 from common import artifacts
+from datagen import mimicgen
 
 pushing = importlib.import_module("07_pushing_sim")
 evaluation = importlib.import_module("06_eval")
@@ -42,7 +46,6 @@ def test_tiny_study_writes_table_ii_from_its_trials(tiny):
     assert os.path.getsize(os.path.join(args.results, "table2_state.png")) > 0
     ck = training.load_checkpoint(os.path.join(args.runs, "push1", "state", "pds-l1", "checkpoint.pt"))
     assert ck["step"] == 6 and ck["args"]["dataset"].endswith("push1.hdf5")
-    import h5py
     with h5py.File(ck["args"]["dataset"]) as f:                                # all demos train (no valid split)
         assert len(f["mask/train"]) == 2 and len(f["mask/valid"]) == 0
 
@@ -78,7 +81,6 @@ def test_figure_shows_decoded_subgoals_beside_real_frames(tiny):
     short = subgoals.Args(vip_steps=20)                                               # a short VIP embedder: fast
     subgoals.label(data, short)
     path = pushing.main(pushing.Figure(**{**vars(args), "figure_policy": "pds-l1", "steps": 2, "subgoals": short}))
-    import matplotlib.image
     im = matplotlib.image.imread(path)
     assert im.shape[0] > 500 and im.shape[1] > 500                             # 4 rows (dual) x 4 columns
     ck = training.load_checkpoint(os.path.join(args.runs, "push1", "image", "pds-l1", "checkpoint.pt"))
@@ -129,7 +131,6 @@ def test_table_columns_from_hand_written_records(tmp_path):
 
 
 def test_missing_demos_are_generated_by_default_and_collected_on_request(tmp_path, monkeypatch):
-    from datagen import mimicgen
     made = []
     fake = lambda kind: lambda a, exist_ok=False: made.append((kind, a.task, a.n, a.valid_frac, a.out)) or a.out
     monkeypatch.setattr(mimicgen, "generate", fake("generated"))

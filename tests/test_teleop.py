@@ -1,11 +1,12 @@
 """datagen/teleop.py: the teleoperator model against hand-computed action streams, on a stand-in
 expert (its phases and actions written out), and one real source demo."""
 import dataclasses
+import json
 
 import numpy as np
 import pytest
 
-from datagen import teleop
+from datagen import mimicgen, teleop
 
 
 class Scripted:
@@ -128,8 +129,6 @@ def test_an_unknown_operator_is_refused_in_one_line(data):
 def test_a_tiny_square_collection_succeeds_and_generation_carries_its_operator(data, tmp_path):
     """Two calibrated-operator Square sources (their file names the operator and its parameters), then
     MimicGen generation from them: the generated file's record carries the same operator."""
-    import json
-    from datagen import mimicgen
     src, out = str(tmp_path / "square_source.hdf5"), str(tmp_path / "square_generated.hdf5")
     teleop.collect_sources(teleop.Args(task="square", n=2, operator="calibrated", out=src))
     made_by = teleop.source_operator(src)
