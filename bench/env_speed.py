@@ -6,10 +6,12 @@ For each task: env steps/s replaying its scripted expert's actions (no images), 
 with both 84x84 cameras (this project's render path: shadows and reflections off), and
 the raw `mj_step` ceiling of the same model (substeps/s / 25), and the task through robosuite's
 own controller substeps (`lean=False`: tasks/lean_control.py off, the same numbers bitwise)
-beside the default lean path. References, same run:
+and through lean_control's plain numpy substep (`lean="python"`, the lean path before its compiled
+kernel: "today") beside the default, compiled one (`1.62x today`). References, same run:
 robosuite Lift (Panda, OSC, 20 Hz, random actions) without images, and Lift with both
 84x84 cameras through robosuite's default render path. Prints ratios; asserts nothing.
-Targets: task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path.
+Targets: task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path; the compiled
+substep >= 1.5x the numpy one on every task.
 """
 import argparse
 import importlib
@@ -87,7 +89,9 @@ if __name__ == "__main__":
         # Lift is re-measured right beside each task, with the same best-of-3, so a ratio
         # compares two measurements taken under the same load
         lift_rate = rate(lift_env, rand, a.steps)
-        r = rate(env, acts, a.steps)
+        numpy_env = tasks.make(name, use_camera_obs=False, lean="python")
+        r, today = rate(env, acts, a.steps), rate(numpy_env, acts, a.steps)
+        r, today = max(r, rate(env, acts, a.steps)), max(today, rate(numpy_env, acts, a.steps))   # interleaved
         plain = rate(tasks.make(name, use_camera_obs=False, lean=False), acts, a.steps)
         ceil = mj_ceiling(env.sim.model._model)
         # robosuite's Lift does not re-bind its GL context before rendering: bind it here,
@@ -99,4 +103,5 @@ if __name__ == "__main__":
         cam_env.close()
         print(f"{name:22s} {r:7.1f} steps/s ({r / lift_rate:4.2f}x Lift {lift_rate:5.1f})   cameras {cam:6.1f} "
               f"({cam / lift_cam:4.2f}x Lift default cameras {lift_cam:4.1f})   mj_step ceiling {ceil:7.0f} "
-              f"({r / ceil:4.2f} of it)   robosuite's substeps {plain:6.1f} (lean {r / plain:4.2f}x)", flush=True)
+              f"({r / ceil:4.2f} of it)   robosuite's substeps {plain:6.1f} (lean {r / plain:4.2f}x)   "
+              f"numpy substep {today:6.1f} (compiled {r / today:4.2f}x today)", flush=True)

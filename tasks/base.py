@@ -139,7 +139,10 @@ class TableTask(ManipulationEnv):
     def __init__(self, use_camera_obs=False, camera_size=84, horizon=None, seed=None,
                  hard_reset=False, fast_render=True, has_offscreen_renderer=None, lean=True, **kwargs):
         self.fast_render = fast_render
-        self.lean, self._lean_ids = lean, None   # lean: controller substeps through lean_control (same numbers)
+        # lean: the controller substeps through lean_control (the same numbers): True, its compiled kernel;
+        # "python", its plain numpy twin (the benchmark's reference); False, robosuite's own path
+        self.lean, self._lean_ids = lean, None
+        self._lean_substep = lean_control.substep if lean == "python" else lean_control.substep_compiled
         kwargs.setdefault("initialization_noise", "default")
         super().__init__(
             robots="Panda",
@@ -301,7 +304,7 @@ class TableTask(ManipulationEnv):
                 elif self._lean_ids is None or self._lean_ids.arm is not arm:
                     self._lean_ids = lean_control.Ids(self)
             return
-        lean_control.substep(self, self._lean_ids)
+        self._lean_substep(self, self._lean_ids)
 
     # --- task semantics ------------------------------------------------------------------
     def reward(self, action=None):

@@ -19,6 +19,7 @@ goes through robosuite. Any other configuration falls back to robosuite
 (`supported(env)` is False).
 """
 import mujoco
+import numba
 import numpy as np
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 from robosuite.controllers.parts.gripper.simple_grip import SimpleGripController
@@ -71,6 +72,12 @@ class Ids:
         self.act = {p: robot._ref_actuators_indexes_dict[p] for p in ("right", "right_gripper")}
         self.low = {p: m.actuator_ctrlrange[i, 0] for p, i in self.act.items()}
         self.high = {p: m.actuator_ctrlrange[i, 1] for p, i in self.act.items()}
+        # the compiled substep's: index arrays, the base site's Jacobians apart from the reference site's
+        as_ints = lambda index: np.ascontiguousarray(np.arange(nv)[index] if isinstance(index, slice) else index, np.int64)
+        self.qvel_ids, self.qpos_ids = as_ints(self.qvel), as_ints(self.qpos)
+        self.grip_qpos_ids, self.grip_qvel_ids = as_ints(self.grip_qpos), as_ints(self.grip_qvel)
+        self.act_ids = {p: as_ints(i) for p, i in self.act.items()}
+        self.jacp_base, self.jacr_base = np.zeros((3, nv)), np.zeros((3, nv))
 
 
 def substep(env, ids):
@@ -118,3 +125,81 @@ def substep(env, ids):
     # robot.control(): clip to the actuators' ranges
     for part, applied in (("right", arm.torques), ("right_gripper", grip.vels)):
         d.ctrl[ids.act[part]] = np.minimum(np.maximum(applied, ids.low[part]), ids.high[part])   # np.clip's numbers
+
+
+# ---------------------------------------------------------------------------- the same substep, compiled
+# `substep` above spends most of its time in Python between about forty small numpy calls. `substep_compiled`
+# makes the three MuJoCo calls from Python and everything else in one numba kernel, with the same operations in
+# the same order: the products through the same BLAS routines numpy calls (numba's np.dot calls BLAS too; for
+# these shapes and layouts they agree bit for bit, tests/test_lean_control.py), robosuite's own numba kernels
+# called with the argument layouts `substep` gives them (the mass matrix Fortran-ordered), and no FMA
+# contraction (numba does not fuse without fastmath). The controller is left in the state `substep` leaves.
+@numba.njit(cache=True)
+def _osc_kernel(site_xpos, site_xmat, qpos, qvel, qfrc_bias, ctrl, mass_full, jacp, jacr, jacp_base, jacr_base,
+                ref, base, qvel_ids, qpos_ids, goal_pos, goal_ori, kp, kd, initial_joint,
+                ref_pos, ref_ori_mat, ref_pos_vel, ref_ori_vel, J_pos, J_ori, J_full,
+                grip_qpos_ids, grip_qvel_ids, grip_bias, grip_weight, grip_goal_qvel,
+                act_arm, low_arm, high_arm, act_grip, low_grip, high_grip):
+    n = len(qvel_ids)
+    origin_pos = site_xpos[base].copy()
+    origin_ori = site_xmat[base].copy().reshape((3, 3))
+    for i in range(3):
+        ref_pos[i] = site_xpos[ref, i]
+        for j in range(3):
+            ref_ori_mat[i, j] = site_xmat[ref, 3 * i + j]
+    ref_pos_vel[:] = np.dot(jacp, qvel)
+    ref_ori_vel[:] = np.dot(jacr, qvel)
+    for i in range(3):
+        for j in range(n):
+            J_pos[i, j] = jacp[i, qvel_ids[j]]
+            J_ori[i, j] = jacr[i, qvel_ids[j]]
+    J_full[:3] = J_pos
+    J_full[3:] = J_ori
+    joint_pos, joint_vel = np.empty(n), np.empty(n)
+    for j in range(n):
+        joint_pos[j] = qpos[qpos_ids[j]]
+        joint_vel[j] = qvel[qvel_ids[j]]
+    mass_matrix = np.empty((n, n)).T          # Fortran order, as robosuite's indexing leaves it
+    for i in range(n):
+        for j in range(n):
+            mass_matrix[i, j] = mass_full[qvel_ids[i], qvel_ids[j]]
+    desired_pos = origin_pos + np.dot(origin_ori, goal_pos)
+    ori_error = orientation_error(np.dot(origin_ori, goal_ori), ref_ori_mat)
+    force = (desired_pos - ref_pos) * kp[0:3] + -(ref_pos_vel - np.dot(jacp_base, qvel)) * kd[0:3]
+    torque = ori_error * kp[3:6] + -(ref_ori_vel - np.dot(jacr_base, qvel)) * kd[3:6]
+    _, lambda_pos, lambda_ori, nullspace = opspace_matrices(mass_matrix, J_full, J_pos, J_ori)
+    wrench = np.concatenate((np.dot(lambda_pos, force), np.dot(lambda_ori, torque)))
+    bias = np.empty(n)
+    for j in range(n):
+        bias[j] = qfrc_bias[qvel_ids[j]]
+    torques = np.dot(J_full.T, wrench) + bias
+    torques += nullspace_torques(mass_matrix, nullspace, initial_joint, joint_pos, joint_vel)
+    grip_pos, grip_vel = np.empty(len(grip_qpos_ids)), np.empty(len(grip_qvel_ids))
+    for j in range(len(grip_qpos_ids)):
+        grip_pos[j] = qpos[grip_qpos_ids[j]]
+    for j in range(len(grip_qvel_ids)):
+        grip_vel[j] = qvel[grip_qvel_ids[j]]
+    vels = grip_bias + grip_weight * grip_goal_qvel
+    for j in range(len(act_arm)):
+        ctrl[act_arm[j]] = min(max(torques[j], low_arm[j]), high_arm[j])
+    for j in range(len(act_grip)):
+        ctrl[act_grip[j]] = min(max(vels[j], low_grip[j]), high_grip[j])
+    return origin_pos, origin_ori, joint_pos, joint_vel, mass_matrix, torques, grip_pos, grip_vel, vels
+
+
+def substep_compiled(env, ids):
+    """`substep`, its arithmetic in one compiled kernel (the same numbers, bit for bit)."""
+    d = env.sim.data._data
+    arm, grip = ids.arm, ids.grip
+    mujoco.mj_jacSite(ids.model, d, ids.jacp, ids.jacr, ids.ref)
+    mujoco.mj_jacSite(ids.model, d, ids.jacp_base, ids.jacr_base, ids.base)
+    mujoco.mj_fullM(ids.model, ids.mass, d.qM)
+    (arm.origin_pos, arm.origin_ori, arm.joint_pos, arm.joint_vel, arm.mass_matrix, arm.torques,
+     grip.joint_pos, grip.joint_vel, grip.vels) = _osc_kernel(
+        d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, ids.mass, ids.jacp, ids.jacr,
+        ids.jacp_base, ids.jacr_base, ids.ref, ids.base, ids.qvel_ids, ids.qpos_ids, arm.goal_pos, arm.goal_ori,
+        arm.kp, arm.kd, arm.initial_joint, arm.ref_pos, arm.ref_ori_mat, arm.ref_pos_vel, arm.ref_ori_vel,
+        arm.J_pos, arm.J_ori, arm.J_full, ids.grip_qpos_ids, ids.grip_qvel_ids, ids.grip_bias, ids.grip_weight,
+        np.asarray(grip.goal_qvel, np.float64), ids.act_ids["right"], ids.low["right"], ids.high["right"],
+        ids.act_ids["right_gripper"], ids.low["right_gripper"], ids.high["right_gripper"])
+    arm.new_update = grip.new_update = True

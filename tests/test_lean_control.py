@@ -1,6 +1,7 @@
 """tasks/lean_control.py computes robosuite's controller substeps itself: the simulation must not
-change by a single bit. Two envs step side by side, one through robosuite's own path
-(`lean=False`), one through the lean one."""
+change by a single bit. Envs step side by side, one through robosuite's own path (`lean=False`),
+the others through the lean one: its plain numpy substep (`lean="python"`) and its compiled kernel
+(`lean=True`, the default)."""
 import numpy as np
 import pytest
 
@@ -8,9 +9,12 @@ import tasks
 from tasks import lean_control
 
 
-def _pair(task):
+PATHS = (False, "python", True)     # robosuite's, the numpy substep, the compiled one
+
+
+def _pair(task, paths=(False, True)):
     Env, _ = tasks.get(task)
-    envs = [Env(use_camera_obs=False, lean=lean) for lean in (False, True)]
+    envs = [Env(use_camera_obs=False, lean=lean) for lean in paths]
     for e in envs:
         e.rng = np.random.default_rng(7)
         e.reset()
@@ -18,9 +22,10 @@ def _pair(task):
 
 
 @pytest.mark.parametrize("task", ["coffee", "kitchen"])
-def test_random_actions_bitwise_equal(task):
+@pytest.mark.parametrize("lean", PATHS[1:])
+def test_random_actions_bitwise_equal(task, lean):
     """Saturating random actions with gripper changes: state, controls and observations equal."""
-    envs = _pair(task)
+    envs = _pair(task, (False, lean))
     rng = np.random.default_rng(1)
     for t in range(40):
         a = np.concatenate([rng.uniform(-1.2, 1.2, 6), [1.0 if (t // 8) % 2 else -1.0]])
@@ -35,6 +40,25 @@ def test_random_actions_bitwise_equal(task):
     for k in ("ref_pos", "ref_ori_mat", "ref_pos_vel", "ref_ori_vel", "J_full", "joint_pos", "joint_vel",
               "mass_matrix", "torques", "origin_pos", "origin_ori"):
         assert np.array_equal(getattr(a0, k), getattr(a1, k)), k
+
+
+def _equal(a, b):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    return np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+
+
+@pytest.mark.parametrize("task", [pytest.param(t, marks=() if t == "coffee" else pytest.mark.slow) for t in tasks.names()])
+def test_a_whole_expert_episode_is_robosuites_bit_for_bit_on_every_path(task, data):
+    """Every task's scripted expert, once per path: the same states, observations, rewards, success, plan
+    signals and datagen_info (the recorded controller targets), step for step."""
+    envs = _pair(task, PATHS)
+    eps = [data.run_episode(task, 0, env=e)[0] for e in envs]
+    assert eps[0]["success"], task
+    for lean, ep in zip(PATHS[1:], eps[1:]):
+        for k in ("states", "actions", "rewards", "obs", "signals", "datagen", "success"):
+            assert _equal(eps[0][k], ep[k]), (task, lean, k)
+    assert envs[2]._lean_substep is lean_control.substep_compiled and envs[1]._lean_substep is lean_control.substep
 
 
 def test_scripted_demo_bitwise_equal(data):
