@@ -17,6 +17,10 @@ through robosuite's path and one through this, and requires the simulation state
 bitwise equal. The first substep of each control step (where the new goal is set) still
 goes through robosuite. Any other configuration falls back to robosuite
 (`supported(env)` is False).
+
+`substep` is the computation written out in numpy, to read; `substep_compiled`, the one an env
+runs, is the same arithmetic in one numba kernel around the three MuJoCo calls (the env's
+`lean="python"` runs the numpy one; bench/env_speed.py compares them).
 """
 import mujoco
 import numba
