@@ -12,10 +12,18 @@ robosuite Lift (Panda, OSC, 20 Hz, random actions) without images, and Lift with
 84x84 cameras through robosuite's default render path. Prints ratios; asserts nothing.
 Targets: task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path; the compiled
 substep >= 1.5x the numpy one on every task.
+
+    python bench/env_speed.py --markdown docs/timings.md [--profile coffee]
+
+also writes the steps/s table, and where a `--profile` task's env step spends its time (cProfile of
+its expert's actions, grouped by part), into docs/timings.md between its `<!-- env_speed -->` markers.
 """
 import argparse
+import cProfile
 import importlib
 import os
+import platform
+import pstats
 import sys
 import time
 
@@ -26,8 +34,19 @@ import robosuite  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import tasks  # noqa: E402
+from common import artifacts  # noqa: E402
 
 D = importlib.import_module("01_data")
+
+# cProfile entries -> the part of an env step they belong to (tottime, so no time counts twice)
+PARTS = (("MuJoCo mj_step1 + mj_step2 (the physics)", ("mj_step1", "mj_step2")),
+         ("controller substeps: numba kernels (the OSC arithmetic)", ("_osc_kernel", "opspace_matrices",
+                                                                      "nullspace_torques", "orientation_error")),
+         ("controller substeps: MuJoCo Jacobians and mass matrix", ("mj_jacSite", "mj_fullM")),
+         ("the policy step through robosuite (goal, torques, proprio history)", ("robots/", "controllers/")),
+         ("observables (robosuite's machinery and the object vector)", ("observables.py", "object_vector",
+                                                                        "_update_observables", "_get_observations")),
+         ("mj_forward after the substeps", ("mj_forward",)))
 
 
 def rate(env, actions, n, rounds=3):
@@ -61,6 +80,41 @@ def mj_ceiling(model, n=5000):
     return n / (time.perf_counter() - t0) / 25  # 25 substeps of 2 ms per 20 Hz env step
 
 
+def profile(name, acts, steps=200):
+    """{part: share of the env step's time} over `steps` steps of the default (compiled) path."""
+    env = tasks.make(name, use_camera_obs=False)
+    _rate(env, acts, 20)
+    env.reset()
+    pr = cProfile.Profile()
+    pr.enable()
+    for i in range(steps):
+        if env.step(acts[i % len(acts)])[2]:
+            env.reset()
+    pr.disable()
+    stats = pstats.Stats(pr).stats              # (file, line, function) -> (calls, ncalls, tottime, cumtime, callers)
+    total = sum(v[2] for v in stats.values())
+    shares = {label: 0.0 for label, _ in PARTS}
+    for (path, _, fn), v in stats.items():
+        label = next((lbl for lbl, keys in PARTS if any(k in fn or k in path for k in keys)), "the rest (Python around them)")
+        shares[label] = shares.get(label, 0.0) + v[2] / total
+    return shares
+
+
+def markdown(rows, shares, task):
+    """The tables docs/timings.md holds between its markers."""
+    lines = [f"Machine: {artifacts.machine(1)['cpu']}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+             f"one process, best of 3 runs of each path.", "",
+             "| task | compiled substep (steps/s) | numpy substep | compiled / numpy | robosuite's substeps | "
+             "mj_step ceiling | with both cameras |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['task']} | {r['compiled']:.0f} | {r['numpy']:.0f} | {r['compiled'] / r['numpy']:.2f}x today | "
+              f"{r['robosuite']:.0f} | {r['ceiling']:.0f} | {r['cameras']:.1f} |" for r in rows]
+    if shares:
+        lines += ["", f"Where {task}'s env step goes (cProfile, the compiled path, own time of each function):", "",
+                  "| part | share of the step |", "|---|---|"]
+        lines += [f"| {k} | {v:.0%} |" for k, v in sorted(shares.items(), key=lambda kv: -kv[1])]
+    return "\n".join(lines)
+
+
 def lift(cameras):
     kw = dict(camera_names=["agentview", "robot0_eye_in_hand"], camera_heights=84, camera_widths=84) if cameras else {}
     return robosuite.make("Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=cameras,
@@ -73,7 +127,10 @@ if __name__ == "__main__":
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--image-steps", type=int, default=60)
     p.add_argument("--tasks", nargs="*", default=tasks.names())
+    p.add_argument("--markdown", default="", help="also write the tables into this file, between <!-- env_speed --> markers")
+    p.add_argument("--profile", default="", help="a task whose env step to split by part (cProfile)")
     a = p.parse_args()
+    rows = []
     rng = np.random.default_rng(0)
     rand = rng.uniform(-1, 1, (500, 7))
     lift_env = lift(False)
@@ -105,3 +162,16 @@ if __name__ == "__main__":
               f"({cam / lift_cam:4.2f}x Lift default cameras {lift_cam:4.1f})   mj_step ceiling {ceil:7.0f} "
               f"({r / ceil:4.2f} of it)   robosuite's substeps {plain:6.1f} (lean {r / plain:4.2f}x)   "
               f"numpy substep {today:6.1f} (compiled {r / today:4.2f}x today)", flush=True)
+        rows.append({"task": name, "compiled": r, "numpy": today, "robosuite": plain, "ceiling": ceil, "cameras": cam})
+        if name == a.profile:
+            shares = profile(name, acts)
+            print("  " + "\n  ".join(f"{v:5.1%}  {k}" for k, v in sorted(shares.items(), key=lambda kv: -kv[1])))
+    if a.markdown:
+        with open(a.markdown) as f:
+            text = f.read()
+        begin, end = "<!-- env_speed -->", "<!-- /env_speed -->"
+        if begin not in text or end not in text:
+            sys.exit(f"error: {a.markdown} has no {begin} ... {end} markers to write between.")
+        table = markdown(rows, shares if a.profile in a.tasks else {}, a.profile)
+        artifacts.write_text(a.markdown, text[:text.index(begin) + len(begin)] + "\n" + table + "\n" + text[text.index(end):])
+        print(f"wrote {a.markdown}")

@@ -303,6 +303,8 @@ class TableTask(ManipulationEnv):
                     self._lean_ids = None
                 elif self._lean_ids is None or self._lean_ids.arm is not arm:
                     self._lean_ids = lean_control.Ids(self)
+                if self._lean_ids is not None:
+                    lean_control.bind(self, self._lean_ids)   # the goal just set, for this step's substeps
             return
         self._lean_substep(self, self._lean_ids)
 

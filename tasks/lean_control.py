@@ -191,19 +191,27 @@ def _osc_kernel(site_xpos, site_xmat, qpos, qvel, qfrc_bias, ctrl, mass_full, ja
     return origin_pos, origin_ori, joint_pos, joint_vel, mass_matrix, torques, grip_pos, grip_vel, vels
 
 
+def bind(env, ids):
+    """The compiled kernel's arguments, gathered once per control step (after robosuite has set the goal,
+    which may give the controller new arrays): the env's MuJoCo buffers, the controller's gains, goal and
+    state arrays it writes into, and the ids' index arrays."""
+    d, arm, grip = env.sim.data._data, ids.arm, ids.grip
+    ids.args = (d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, ids.mass, ids.jacp, ids.jacr,
+                ids.jacp_base, ids.jacr_base, ids.ref, ids.base, ids.qvel_ids, ids.qpos_ids, arm.goal_pos, arm.goal_ori,
+                arm.kp, arm.kd, arm.initial_joint, arm.ref_pos, arm.ref_ori_mat, arm.ref_pos_vel, arm.ref_ori_vel,
+                arm.J_pos, arm.J_ori, arm.J_full, ids.grip_qpos_ids, ids.grip_qvel_ids, ids.grip_bias, ids.grip_weight,
+                np.asarray(grip.goal_qvel, np.float64), ids.act_ids["right"], ids.low["right"], ids.high["right"],
+                ids.act_ids["right_gripper"], ids.low["right_gripper"], ids.high["right_gripper"])
+    ids.data = d
+
+
 def substep_compiled(env, ids):
-    """`substep`, its arithmetic in one compiled kernel (the same numbers, bit for bit)."""
-    d = env.sim.data._data
-    arm, grip = ids.arm, ids.grip
+    """`substep`, its arithmetic in one compiled kernel (the same numbers, bit for bit); `bind` has gathered
+    its arguments at this control step's first substep."""
+    arm, grip, d = ids.arm, ids.grip, ids.data
     mujoco.mj_jacSite(ids.model, d, ids.jacp, ids.jacr, ids.ref)
     mujoco.mj_jacSite(ids.model, d, ids.jacp_base, ids.jacr_base, ids.base)
     mujoco.mj_fullM(ids.model, ids.mass, d.qM)
     (arm.origin_pos, arm.origin_ori, arm.joint_pos, arm.joint_vel, arm.mass_matrix, arm.torques,
-     grip.joint_pos, grip.joint_vel, grip.vels) = _osc_kernel(
-        d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, ids.mass, ids.jacp, ids.jacr,
-        ids.jacp_base, ids.jacr_base, ids.ref, ids.base, ids.qvel_ids, ids.qpos_ids, arm.goal_pos, arm.goal_ori,
-        arm.kp, arm.kd, arm.initial_joint, arm.ref_pos, arm.ref_ori_mat, arm.ref_pos_vel, arm.ref_ori_vel,
-        arm.J_pos, arm.J_ori, arm.J_full, ids.grip_qpos_ids, ids.grip_qvel_ids, ids.grip_bias, ids.grip_weight,
-        np.asarray(grip.goal_qvel, np.float64), ids.act_ids["right"], ids.low["right"], ids.high["right"],
-        ids.act_ids["right_gripper"], ids.low["right_gripper"], ids.high["right_gripper"])
+     grip.joint_pos, grip.joint_vel, grip.vels) = _osc_kernel(*ids.args)
     arm.new_update = grip.new_update = True

@@ -16,6 +16,7 @@ import torch
 
 import tasks
 from common import artifacts, trial_goals
+from datagen import goals
 from paper import claims, table1
 
 from conftest import ROOT
@@ -322,7 +323,7 @@ def test_trial_goal_is_a_demo_goal_and_failed_draws_are_redrawn(data, monkeypatc
         np.testing.assert_array_equal(g1["object"], g2["object"])
     redrawn, _ = real("push1", evaluation.trial_seed(0, 1, 1))    # trial 1's goal is draw 1's demo goal
     np.testing.assert_array_equal(forward[1][0]["object"], redrawn["obs"]["object"][-1])
-    monkeypatch.setattr(evaluation, "MAX_DRAWS", 2)
+    monkeypatch.setattr(goals, "MAX_DRAWS", 2)     # where the trial goals are drawn (datagen/goals.py)
     monkeypatch.setattr(evaluation.data, "run_episode", lambda task, seed, **kw: ({"success": False}, None))
     with pytest.raises(RuntimeError, match="failed 2 draws in a row for trial"):
         evaluation.trial_goal(env, "push1", 0, 0)
