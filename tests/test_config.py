@@ -5,6 +5,7 @@ import ast
 import dataclasses
 import glob
 import importlib
+import json
 import os
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import sys
 import pytest
 import torch
 
-from common import scales
+from common import cli, records, scales
 from conftest import ROOT
 
 subgoals = importlib.import_module("02_subgoals")
@@ -245,3 +246,17 @@ def test_the_repository_cites_only_its_own_design_notes():
     assert {"subgoals.md", "evaluation.md", "data.md", "scales.md", "names.md"} <= cited
     for name in cited:
         assert os.path.exists(os.path.join(ROOT, "docs", name)), name
+
+
+def test_the_main_commands_key_is_the_committed_records():
+    """The code computes the committed main-command records' key from the command line's defaults: a change to
+    the configuration, its scales or the key's rules that would orphan those records fails here."""
+    path = glob.glob(os.path.join(ROOT, "results", "cells", "coffee__state__pds-l1__course__9903207f__seed0.json"))
+    assert path, "the committed main-command record is missing"
+    rec = json.load(open(path[0]))
+    args = evaluation.resolve_counts(training.resolve(scales.from_argv(evaluation.Args, [
+        "--policy", "pds-l1", "--workers", str(rec["args"]["workers"]), "--threads", str(rec["args"]["threads"])])))
+    args = dataclasses.replace(args, policy="pds-l1", workers=rec["args"]["workers"], threads=rec["args"]["threads"])
+    outcome = {k: v for k, v in cli.outcome(args, ("seeds",)).items() if not (k in records.LATER and v == records.LATER[k])}
+    outcome = json.loads(json.dumps({**outcome, "dataset_fingerprint": rec["outcome"]["dataset_fingerprint"]}))
+    assert outcome == rec["outcome"] and cli.digest(outcome) == rec["key"] == "9903207f"
