@@ -8,7 +8,8 @@ Each worker (one core, as 06_eval.py's) runs `steps` env steps from a fixed init
 resetting (untimed) when an episode ends, first with random actions, then with the agent choosing
 every action (planner re-planning each step + LSTM policy). Without a checkpoint an agent
 is trained for one step in a temporary folder (its speed does not depend on its weights).
-Target: agent >= 0.8x random. Best of `rounds`. Asserts nothing.
+Target: agent >= 0.8x random. Also the agent's steps on an env with the numpy controller substep
+(`lean="python"`, "today") against the default compiled one. Best of `rounds`. Asserts nothing.
 """
 import argparse
 import importlib
@@ -31,9 +32,9 @@ T = importlib.import_module("05_train")
 
 
 def worker(job):
-    ckpt, task, steps, use_agent = job
+    ckpt, task, steps, use_agent, lean = job
     torch.set_num_threads(1)
-    env = tasks.make(task)
+    env = tasks.make(task, lean=lean)
     agent = E.Agent(ckpt) if use_agent else None
     goal = E.initial_state(env, 0, 0)
     return steps, env_seconds(E, env, agent, goal, steps)
@@ -61,9 +62,9 @@ def env_seconds(E, env, agent, goal, steps):
     return total
 
 
-def rate(pool, ckpt, task, steps, workers, use_agent):
+def rate(pool, ckpt, task, steps, workers, use_agent, lean=True):
     t0 = time.perf_counter()
-    out = pool.map(worker, [(ckpt, task, steps, use_agent)] * workers)
+    out = pool.map(worker, [(ckpt, task, steps, use_agent, lean)] * workers)
     wall = time.perf_counter() - t0
     return sum(s for s, _ in out) / max(t for _, t in out), wall
 
@@ -81,16 +82,19 @@ def main():
         data = "data/coffee.hdf5" if os.path.exists("data/coffee.hdf5") else os.path.join(tmp, "coffee.hdf5")
         T.train(T.at_scale("course", task=a.task, policy="pds-l1", run=tmp, steps=1, demos=4, dataset=data))
         a.checkpoint = os.path.join(tmp, "checkpoint.pt")
-    best = {"random": 0.0, "agent": 0.0}
+    best = {"random": 0.0, "agent": 0.0, "agent, numpy substep": 0.0}
     with mp.get_context("spawn").Pool(a.workers) as pool:
         for _ in range(a.rounds):
-            for kind in ("random", "agent"):
-                r, _ = rate(pool, a.checkpoint, a.task, a.steps, a.workers, kind == "agent")
+            for kind in best:
+                r, _ = rate(pool, a.checkpoint, a.task, a.steps, a.workers, kind != "random",
+                            "python" if "numpy" in kind else True)
                 best[kind] = max(best[kind], r)
     print(f"{a.task}, {a.workers} workers x {a.steps} steps, checkpoint {a.checkpoint}")
     for k, v in best.items():
         print(f"  {k:7s} {v:8.0f} env steps/s (all workers)")
     print(f"agent / random = {best['agent'] / best['random']:.2f}x   (target >= 0.8)")
+    print(f"rollout steps with the compiled substep: {best['agent'] / best['agent, numpy substep']:.2f}x today "
+          f"(the numpy substep's)")
 
 
 if __name__ == "__main__":
