@@ -139,8 +139,7 @@ class TableTask(ManipulationEnv):
     def __init__(self, use_camera_obs=False, camera_size=84, horizon=None, seed=None,
                  hard_reset=False, fast_render=True, has_offscreen_renderer=None, lean=True, **kwargs):
         self.fast_render = fast_render
-        # lean: the controller substeps through lean_control (the same numbers): True, its compiled kernel;
-        # "python", its plain numpy twin (the benchmark's reference); False, robosuite's own path
+        # lean: the substeps through lean_control, the same numbers (True: compiled; "python": numpy; False: off)
         self.lean, self._lean_ids = lean, None
         self._lean_substep = lean_control.substep if lean == "python" else lean_control.substep_compiled
         kwargs.setdefault("initialization_noise", "default")
