@@ -27,6 +27,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import tasks  # noqa: E402
 from common import artifacts  # noqa: E402
 from datagen import mimicgen  # noqa: E402
+from paper import table1  # noqa: E402 (into_markdown)
 
 subgoals = importlib.import_module("02_subgoals")
 training = importlib.import_module("05_train")
@@ -142,12 +143,10 @@ def main():
     text = markdown(a.task, a.policy, parts, inner, steps, 1 if a.tiny else a.inner, machine)
     print(text)
     if a.markdown:
-        with open(a.markdown) as f:
-            doc = f.read()
-        begin, end = f"<!-- cell_{a.task} -->", f"<!-- /cell_{a.task} -->"
-        if begin not in doc or end not in doc:
-            sys.exit(f"error: {a.markdown} has no {begin} ... {end} markers to write between.")
-        artifacts.write_text(a.markdown, doc[:doc.index(begin) + len(begin)] + "\n" + text + "\n" + doc[doc.index(end):])
+        try:
+            table1.into_markdown(a.markdown, f"<!-- cell_{a.task} -->", text, end=f"<!-- /cell_{a.task} -->", flag="--markdown")
+        except tasks.UserError as e:
+            sys.exit(f"error: {e}")
         print(f"wrote {a.markdown}")
 
 

@@ -35,6 +35,7 @@ import robosuite  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import tasks  # noqa: E402
 from common import artifacts  # noqa: E402
+from paper import table1  # noqa: E402 (into_markdown)
 
 D = importlib.import_module("01_data")
 
@@ -167,11 +168,9 @@ if __name__ == "__main__":
             shares = profile(name, acts)
             print("  " + "\n  ".join(f"{v:5.1%}  {k}" for k, v in sorted(shares.items(), key=lambda kv: -kv[1])))
     if a.markdown:
-        with open(a.markdown) as f:
-            text = f.read()
-        begin, end = "<!-- env_speed -->", "<!-- /env_speed -->"
-        if begin not in text or end not in text:
-            sys.exit(f"error: {a.markdown} has no {begin} ... {end} markers to write between.")
         table = markdown(rows, shares if a.profile in a.tasks else {}, a.profile)
-        artifacts.write_text(a.markdown, text[:text.index(begin) + len(begin)] + "\n" + table + "\n" + text[text.index(end):])
+        try:
+            table1.into_markdown(a.markdown, "<!-- env_speed -->", table, end="<!-- /env_speed -->", flag="--markdown")
+        except tasks.UserError as e:
+            sys.exit(f"error: {e}")
         print(f"wrote {a.markdown}")
