@@ -2,6 +2,7 @@
 
     MUJOCO_GL=egl python bench/cell_timings.py [--task coffee] [--policy pds-l1] [--markdown docs/timings.md]
     MUJOCO_GL=egl python bench/cell_timings.py --tiny      # a few demos, steps and rollouts: a smoke run
+    MUJOCO_GL=egl python bench/cell_timings.py --lean python [--markdown docs/timings.md]   # today's substep
 
 The cell runs as the main command runs it (06's `evaluate`: make the data if missing, label, train,
 evaluate), in a fresh folder unless --data names one, with its parts timed where 06 calls them: the
@@ -10,7 +11,8 @@ source demos (datagen/mimicgen.make_sources), the generation (mimicgen.generate)
 the trial goals included). Inside a rollout, which the workers do not report, a few rollouts of the
 cell's checkpoint then run in this process, timing the trial goal, the env's steps, the agent's
 acts and the rest (the plan's signals, the subgoal progress map). Prints the tables; with --markdown
-writes them into the file between `<!-- cell_<task> -->` markers. Asserts nothing.
+writes them into the file between `<!-- cell_<task> -->` markers (`<!-- cell_<task>_python -->` with
+`--lean python`: the same cell on the numpy substep, to run right after or before it). Asserts nothing.
 """
 import argparse
 import collections
@@ -98,9 +100,10 @@ def inside_rollouts(ckpt, task, n):
     return clock.spent, steps
 
 
-def markdown(task, policy, parts, inner, steps, n, machine):
+def markdown(task, policy, parts, inner, steps, n, machine, lean):
     total = sum(parts.values())
-    lines = [f"`{task}` state cell, policy {policy}, on {machine}: {total / 60:.1f} min in the timed parts.", "",
+    path = "the compiled control step" if lean == "compiled" else "the numpy substep (today)"
+    lines = [f"`{task}` state cell, policy {policy}, {path}, on {machine}: {total / 60:.1f} min in the timed parts.", "",
              "| part | wall time | share |", "|---|---|---|"]
     lines += [f"| {k} | {v:.0f} s | {v / total:.0%} |" for k, v in parts.items()]
     whole = sum(inner.values())
@@ -119,7 +122,11 @@ def main():
     p.add_argument("--inner", type=int, default=3, help="rollouts timed inside, in this process")
     p.add_argument("--tiny", action="store_true", help="4 demos, 20 steps, 2 rollouts: a smoke run")
     p.add_argument("--markdown", default="")
+    p.add_argument("--lean", choices=("compiled", "python"), default="compiled",
+                   help="the env's substep path, in this process and its workers: the compiled control step (the "
+                        "default) or the numpy substep (\"today\"); the same numbers either way")
     a = p.parse_args()
+    os.environ["PDS_LEAN"] = a.lean              # read by every env this cell makes, the workers' included
     clock = Clock()
     for owner, name, part in ((mimicgen, "make_sources", "source demos (the operator model)"),
                               (mimicgen, "generate", "generation (MimicGen)"),
@@ -140,11 +147,12 @@ def main():
         parts["the rest (start-up, checks, records)"] = wall - sum(clock.spent.values())
         inner, steps = inside_rollouts(os.path.join(root, "run", "checkpoint.pt"), a.task, 1 if a.tiny else a.inner)
     machine = f"{artifacts.machine(1)['cpu']}, {os.cpu_count()} cores"
-    text = markdown(a.task, a.policy, parts, inner, steps, 1 if a.tiny else a.inner, machine)
+    text = markdown(a.task, a.policy, parts, inner, steps, 1 if a.tiny else a.inner, machine, a.lean)
     print(text)
     if a.markdown:
         try:
-            table1.into_markdown(a.markdown, f"<!-- cell_{a.task} -->", text, end=f"<!-- /cell_{a.task} -->", flag="--markdown")
+            mark = f"cell_{a.task}" + ("" if a.lean == "compiled" else f"_{a.lean}")
+            table1.into_markdown(a.markdown, f"<!-- {mark} -->", text, end=f"<!-- /{mark} -->", flag="--markdown")
         except tasks.UserError as e:
             sys.exit(f"error: {e}")
         print(f"wrote {a.markdown}")

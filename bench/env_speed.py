@@ -6,12 +6,12 @@ For each task: env steps/s replaying its scripted expert's actions (no images), 
 with both 84x84 cameras (this project's render path: shadows and reflections off), and
 the raw `mj_step` ceiling of the same model (substeps/s / 25), and the task through robosuite's
 own controller substeps (`lean=False`: tasks/lean_control.py off, the same numbers bitwise)
-and through lean_control's plain numpy substep (`lean="python"`, the lean path before its compiled
-kernel: "today") beside the default, compiled one (`1.62x today`). References, same run:
+and through lean_control's plain numpy substep (`lean="python"`, the lean path before the compiled
+control step: "today") beside the default, compiled one (`1.62x today`). References, same run:
 robosuite Lift (Panda, OSC, 20 Hz, random actions) without images, and Lift with both
 84x84 cameras through robosuite's default render path. Prints ratios; asserts nothing.
 Targets: task >= 0.8x Lift; task with cameras >= 2x Lift's default camera path; the compiled
-substep >= 1.5x the numpy one on every task.
+control step >= 1.5x the numpy substep on every task.
 
     python bench/env_speed.py --markdown docs/timings.md [--profile coffee]
 
@@ -40,14 +40,14 @@ from paper import table1  # noqa: E402 (into_markdown)
 D = importlib.import_module("01_data")
 
 # cProfile entries -> the part of an env step they belong to (tottime, so no time counts twice)
-PARTS = (("MuJoCo mj_step1 + mj_step2 (the physics)", ("mj_step1", "mj_step2")),
-         ("controller substeps: numba kernels (the OSC arithmetic)", ("_osc_kernel", "opspace_matrices",
-                                                                      "nullspace_torques", "orientation_error")),
-         ("controller substeps: MuJoCo Jacobians and mass matrix", ("mj_jacSite", "mj_fullM")),
-         ("the policy step through robosuite (goal, torques, proprio history)", ("robots/", "controllers/")),
+PARTS = (("the compiled control step: 24 substeps, MuJoCo's physics and the OSC arithmetic in one call",
+          ("_control_kernel",)),
+         ("MuJoCo from Python (the first substep's mj_step1, mj_forward after the substeps)",
+          ("mj_step1", "mj_step2", "mj_forward")),
+         ("the policy step through robosuite (goal, first substep's torques, proprio history)",
+          ("robots/", "controllers/", "control_utils", "opspace_matrices", "nullspace_torques", "orientation_error")),
          ("observables (robosuite's machinery and the object vector)", ("observables.py", "object_vector",
-                                                                        "_update_observables", "_get_observations")),
-         ("mj_forward after the substeps", ("mj_forward",)))
+                                                                        "_update_observables", "_get_observations")))
 
 
 def rate(env, actions, n, rounds=3):
@@ -105,10 +105,11 @@ def markdown(rows, shares, task):
     """The tables docs/timings.md holds between its markers."""
     lines = [f"Machine: {artifacts.machine(1)['cpu']}, {os.cpu_count()} cores, Python {platform.python_version()}; "
              f"one process, best of 3 runs of each path.", "",
-             "| task | compiled substep (steps/s) | numpy substep | compiled / numpy | robosuite's substeps | "
-             "mj_step ceiling | with both cameras |", "|---|---|---|---|---|---|---|"]
+             "| task | compiled control step (steps/s) | numpy substep | compiled / numpy | robosuite's substeps | "
+             "mj_step ceiling | share of the ceiling | with both cameras |", "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['task']} | {r['compiled']:.0f} | {r['numpy']:.0f} | {r['compiled'] / r['numpy']:.2f}x today | "
-              f"{r['robosuite']:.0f} | {r['ceiling']:.0f} | {r['cameras']:.1f} |" for r in rows]
+              f"{r['robosuite']:.0f} | {r['ceiling']:.0f} | {r['compiled'] / r['ceiling']:.2f} | {r['cameras']:.1f} |"
+              for r in rows]
     if shares:
         lines += ["", f"Where {task}'s env step goes (cProfile, the compiled path, own time of each function):", "",
                   "| part | share of the step |", "|---|---|"]

@@ -137,11 +137,10 @@ class TableTask(ManipulationEnv):
     tracked_joints = ()  # joint names whose qpos is appended to the `object` vector
 
     def __init__(self, use_camera_obs=False, camera_size=84, horizon=None, seed=None,
-                 hard_reset=False, fast_render=True, has_offscreen_renderer=None, lean=True, **kwargs):
+                 hard_reset=False, fast_render=True, has_offscreen_renderer=None, lean=None, **kwargs):
         self.fast_render = fast_render
         # lean: the substeps through lean_control, the same numbers (True: compiled; "python": numpy; False: off)
-        self.lean, self._lean_ids = lean, None
-        self._lean_substep = lean_control.substep if lean == "python" else lean_control.substep_compiled
+        self.lean, self._lean_ids = lean_control.default() if lean is None else lean, None
         kwargs.setdefault("initialization_noise", "default")
         super().__init__(
             robots="Panda",
@@ -273,18 +272,20 @@ class TableTask(ManipulationEnv):
         if self.done:
             raise ValueError("executing action in terminated episode")
         self.timestep += 1
-        policy_step = True
-        for _ in range(int(self.control_timestep / self.model_timestep)):  # 25 substeps of 2 ms
+        substeps = int(self.control_timestep / self.model_timestep)    # 25 substeps of 2 ms
+        for k in range(substeps):
             if self.lite_physics:
                 self.sim.step1()
             else:
                 self.sim.forward()
-            self._pre_action(action, policy_step)
+            self._pre_action(action, policy_step=k == 0)
+            if k == 0 and self.lean is True and self._lean_ids is not None:
+                lean_control.control_step_compiled(self, self._lean_ids, substeps)   # this step2, the other 24
+                break
             if self.lite_physics:
                 self.sim.step2()
             else:
                 self.sim.step()
-            policy_step = False
         self.cur_time += self.control_timestep
         self.sim.forward()
         reward, done, info = self._post_action(action)
@@ -292,8 +293,7 @@ class TableTask(ManipulationEnv):
         return self._get_observations(), reward, done, info
 
     def _pre_action(self, action, policy_step=False):
-        """robosuite's, except the 24 substeps between goals: those go through lean_control,
-        which computes the same torques bitwise in about a third of the time."""
+        """robosuite's, except the 24 substeps between goals: lean_control's, the same torques bitwise."""
         if policy_step or self._lean_ids is None:
             super()._pre_action(action, policy_step)
             if policy_step and self.lean:
@@ -305,7 +305,7 @@ class TableTask(ManipulationEnv):
                 if self._lean_ids is not None:
                     lean_control.bind(self, self._lean_ids)   # the goal just set, for this step's substeps
             return
-        self._lean_substep(self, self._lean_ids)
+        lean_control.substep(self, self._lean_ids)      # lean="python": numpy, one substep at a time
 
     # --- task semantics ------------------------------------------------------------------
     def reward(self, action=None):

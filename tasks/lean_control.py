@@ -18,16 +18,32 @@ bitwise equal. The first substep of each control step (where the new goal is set
 goes through robosuite. Any other configuration falls back to robosuite
 (`supported(env)` is False).
 
-`substep` is the computation written out in numpy, to read; `substep_compiled`, the one an env
-runs, is the same arithmetic in one numba kernel around the three MuJoCo calls (the env's
-`lean="python"` runs the numpy one; bench/env_speed.py compares them).
+`substep` is the computation written out in numpy, to read. `control_step_compiled`, the one an
+env runs, is the same arithmetic in one numba kernel, and it runs all 24 substeps of a control
+step, MuJoCo's own C functions included, in one compiled call (the env's `lean="python"` runs the
+numpy substep instead; bench/env_speed.py compares them).
 """
+import os
+
+import llvmlite.binding
 import mujoco
 import numba
 import numpy as np
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 from robosuite.controllers.parts.gripper.simple_grip import SimpleGripController
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+
+
+PATHS = {"compiled": True, "python": "python", "robosuite": False}   # PDS_LEAN's names -> the env's `lean`
+
+
+def default():
+    """The env's `lean` when none is given: the compiled path, or the one the PDS_LEAN environment variable
+    names (bench/cell_timings.py's `--lean` sets it, so the worker processes a whole cell spawns run it too)."""
+    name = os.environ.get("PDS_LEAN", "compiled")
+    if name not in PATHS:
+        raise ValueError(f"PDS_LEAN={name!r} names no substep path; unset it or use one of: {', '.join(PATHS)}.")
+    return PATHS[name]
 
 
 def supported(env):
@@ -132,8 +148,8 @@ def substep(env, ids):
 
 
 # ---------------------------------------------------------------------------- the same substep, compiled
-# `substep` above spends most of its time in Python between about forty small numpy calls. `substep_compiled`
-# makes the three MuJoCo calls from Python and everything else in one numba kernel, with the same operations in
+# `substep` above spends most of its time in Python between about forty small numpy calls. `_osc_kernel` does
+# everything after its three MuJoCo calls (two Jacobians, the mass matrix) in one numba kernel, with the same operations in
 # the same order: the products through the same BLAS routines numpy calls (numba's np.dot calls BLAS too; for
 # these shapes and layouts they agree bit for bit, tests/test_lean_control.py), robosuite's own numba kernels
 # called with the argument layouts `substep` gives them (the mass matrix Fortran-ordered), and no FMA
@@ -205,13 +221,56 @@ def bind(env, ids):
     ids.data = d
 
 
-def substep_compiled(env, ids):
-    """`substep`, its arithmetic in one compiled kernel (the same numbers, bit for bit); `bind` has gathered
-    its arguments at this control step's first substep."""
+# ---------------------------------------------------------------------------- a whole control step, compiled
+# The env step's remaining Python was the loop around the substeps: per substep, robosuite's step1 and step2
+# wrappers, the env's _pre_action, three MuJoCo calls and the kernel's dispatch with its 38 arguments. The loop
+# below makes the same calls in the same order from compiled code: MuJoCo's C functions by their symbols in
+# the very library the Python bindings load (libmujoco), so the physics is the same code on the same data.
+# DEVIATION (from the Python bindings): a MuJoCo fatal error (mju_error) inside this loop ends the process
+# with MuJoCo's "ERROR: ..." line instead of raising mujoco.FatalError. Nothing catches that error anywhere
+# in this project, so a run that hit one stopped either way (journals keep the finished attempts).
+llvmlite.binding.load_library_permanently(
+    os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}"))
+_ADDRESS = numba.types.intp            # a C pointer (mjModel*, mjData*, mjtNum*), passed as its address
+_mj_step1 = numba.types.ExternalFunction("mj_step1", numba.types.void(_ADDRESS, _ADDRESS))
+_mj_step2 = numba.types.ExternalFunction("mj_step2", numba.types.void(_ADDRESS, _ADDRESS))
+_mj_jacSite = numba.types.ExternalFunction(
+    "mj_jacSite", numba.types.void(_ADDRESS, _ADDRESS, _ADDRESS, _ADDRESS, numba.types.intc))
+_mj_fullM = numba.types.ExternalFunction("mj_fullM", numba.types.void(_ADDRESS, _ADDRESS, _ADDRESS))
+
+
+@numba.njit(cache=True)
+def _substep_kernel(model, data, qM, args):
+    """One substep after its mj_step1: `substep`'s three MuJoCo calls, then the OSC kernel."""
+    mass, jacp, jacr, jacp_base, jacr_base, ref, base = args[6], args[7], args[8], args[9], args[10], args[11], args[12]
+    _mj_jacSite(model, data, jacp.ctypes.data, jacr.ctypes.data, ref)
+    _mj_jacSite(model, data, jacp_base.ctypes.data, jacr_base.ctypes.data, base)
+    _mj_fullM(model, mass.ctypes.data, qM.ctypes.data)
+    return _osc_kernel(*args)
+
+
+@numba.njit(cache=True)
+def _control_kernel(model, data, substeps, qM, args):
+    """The rest of a control step whose first substep robosuite has run up to its torques: that substep's
+    mj_step2, then `substeps - 1` times mj_step1, the lean substep, mj_step2. The last substep's controller
+    state is returned."""
+    _mj_step2(model, data)
+    _mj_step1(model, data)
+    out = _substep_kernel(model, data, qM, args)
+    _mj_step2(model, data)
+    for _ in range(substeps - 2):
+        _mj_step1(model, data)
+        out = _substep_kernel(model, data, qM, args)
+        _mj_step2(model, data)
+    return out
+
+
+def control_step_compiled(env, ids, substeps):
+    """What the env's substep loop does after robosuite's first substep has set the goal and its torques:
+    that substep's mj_step2 and the other `substeps - 1` substeps through `substep`'s arithmetic, all in one
+    compiled call (the same numbers, bit for bit). `bind` has gathered the kernel's arguments."""
     arm, grip, d = ids.arm, ids.grip, ids.data
-    mujoco.mj_jacSite(ids.model, d, ids.jacp, ids.jacr, ids.ref)
-    mujoco.mj_jacSite(ids.model, d, ids.jacp_base, ids.jacr_base, ids.base)
-    mujoco.mj_fullM(ids.model, ids.mass, d.qM)
     (arm.origin_pos, arm.origin_ori, arm.joint_pos, arm.joint_vel, arm.mass_matrix, arm.torques,
-     grip.joint_pos, grip.joint_vel, grip.vels) = _osc_kernel(*ids.args)
+     grip.joint_pos, grip.joint_vel, grip.vels) = _control_kernel(ids.model._address, d._address, substeps,
+                                                                  d.qM, ids.args)
     arm.new_update = grip.new_update = True

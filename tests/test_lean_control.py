@@ -58,7 +58,7 @@ def test_a_whole_expert_episode_is_robosuites_bit_for_bit_on_every_path(task, da
     for lean, ep in zip(PATHS[1:], eps[1:]):
         for k in ("states", "actions", "rewards", "obs", "signals", "datagen", "success"):
             assert _equal(eps[0][k], ep[k]), (task, lean, k)
-    assert envs[2]._lean_substep is lean_control.substep_compiled and envs[1]._lean_substep is lean_control.substep
+    assert envs[2].lean is True and envs[1].lean == "python"
 
 
 def test_scripted_demo_bitwise_equal(data):
@@ -80,3 +80,17 @@ def test_other_configurations_fall_back():
     assert not lean_control.supported(env)
     env.step(np.zeros(7))
     assert env._lean_ids is None
+
+
+def test_the_environment_variable_picks_the_default_path(monkeypatch):
+    """PDS_LEAN sets the path of an env made without `lean` (bench/cell_timings.py's --lean, for its workers);
+    an unknown name is refused with the names it takes."""
+    Env, _ = tasks.get("coffee")
+    monkeypatch.delenv("PDS_LEAN", raising=False)
+    assert Env(use_camera_obs=False).lean is True
+    for name, lean in (("python", "python"), ("robosuite", False), ("compiled", True)):
+        monkeypatch.setenv("PDS_LEAN", name)
+        assert Env(use_camera_obs=False).lean == lean and Env(use_camera_obs=False, lean=True).lean is True
+    monkeypatch.setenv("PDS_LEAN", "fast")
+    with pytest.raises(ValueError, match="PDS_LEAN='fast' names no substep path"):
+        Env(use_camera_obs=False)
