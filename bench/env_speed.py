@@ -56,6 +56,15 @@ def rate(env, actions, n, rounds=3):
     return max(_rate(env, actions, n) for _ in range(rounds))
 
 
+def paired(env_a, env_b, actions, n, pairs=6):
+    """(best rate of env_a, best of env_b) over `pairs` alternating runs of each: a slow spell of a shared
+    machine (its speed drifts by 2x over minutes) then falls on both paths alike, not on one path's block."""
+    a = b = 0.0
+    for _ in range(pairs):
+        a, b = max(a, _rate(env_a, actions, n)), max(b, _rate(env_b, actions, n))
+    return a, b
+
+
 def _rate(env, actions, n):
     env.reset()
     for a in actions[:5]:
@@ -104,7 +113,7 @@ def profile(name, acts, steps=200):
 def markdown(rows, shares, task):
     """The tables docs/timings.md holds between its markers."""
     lines = [f"Machine: {artifacts.machine(1)['cpu']}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-             f"one process, best of 3 runs of each path.", "",
+             f"one process, best of 6 alternating runs of the compiled and numpy paths, best of 3 for the others.", "",
              "| task | compiled control step (steps/s) | numpy substep | compiled / numpy | robosuite's substeps | "
              "mj_step ceiling | share of the ceiling | with both cameras |", "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['task']} | {r['compiled']:.0f} | {r['numpy']:.0f} | {r['compiled'] / r['numpy']:.2f}x today | "
@@ -149,8 +158,7 @@ if __name__ == "__main__":
         # compares two measurements taken under the same load
         lift_rate = rate(lift_env, rand, a.steps)
         numpy_env = tasks.make(name, use_camera_obs=False, lean="python")
-        r, today = rate(env, acts, a.steps), rate(numpy_env, acts, a.steps)
-        r, today = max(r, rate(env, acts, a.steps)), max(today, rate(numpy_env, acts, a.steps))   # interleaved
+        r, today = paired(env, numpy_env, acts, a.steps)
         plain = rate(tasks.make(name, use_camera_obs=False, lean=False), acts, a.steps)
         ceil = mj_ceiling(env.sim.model._model)
         # robosuite's Lift does not re-bind its GL context before rendering: bind it here,
