@@ -23,6 +23,7 @@ env runs, is the same arithmetic in one numba kernel, and it runs all 24 substep
 step, MuJoCo's own C functions included, in one compiled call (the env's `lean="python"` runs the
 numpy substep instead; bench/env_speed.py compares them).
 """
+import inspect
 import os
 
 import llvmlite.binding
@@ -207,17 +208,26 @@ def _osc_kernel(site_xpos, site_xmat, qpos, qvel, qfrc_bias, ctrl, mass_full, ja
     return origin_pos, origin_ori, joint_pos, joint_vel, mass_matrix, torques, grip_pos, grip_vel, vels
 
 
+OSC_ARGS = tuple(inspect.signature(_osc_kernel.py_func).parameters)   # the kernel's arguments, by name
+
+
 def bind(env, ids):
     """The compiled kernel's arguments, gathered once per control step (after robosuite has set the goal,
     which may give the controller new arrays): the env's MuJoCo buffers, the controller's gains, goal and
-    state arrays it writes into, and the ids' index arrays."""
+    state arrays it writes into, and the ids' index arrays, in `_osc_kernel`'s order (by name)."""
     d, arm, grip = env.sim.data._data, ids.arm, ids.grip
-    ids.args = (d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, ids.mass, ids.jacp, ids.jacr,
-                ids.jacp_base, ids.jacr_base, ids.ref, ids.base, ids.qvel_ids, ids.qpos_ids, arm.goal_pos, arm.goal_ori,
-                arm.kp, arm.kd, arm.initial_joint, arm.ref_pos, arm.ref_ori_mat, arm.ref_pos_vel, arm.ref_ori_vel,
-                arm.J_pos, arm.J_ori, arm.J_full, ids.grip_qpos_ids, ids.grip_qvel_ids, ids.grip_bias, ids.grip_weight,
-                np.asarray(grip.goal_qvel, np.float64), ids.act_ids["right"], ids.low["right"], ids.high["right"],
-                ids.act_ids["right_gripper"], ids.low["right_gripper"], ids.high["right_gripper"])
+    named = dict(site_xpos=d.site_xpos, site_xmat=d.site_xmat, qpos=d.qpos, qvel=d.qvel, qfrc_bias=d.qfrc_bias,
+                 ctrl=d.ctrl, mass_full=ids.mass, jacp=ids.jacp, jacr=ids.jacr, jacp_base=ids.jacp_base,
+                 jacr_base=ids.jacr_base, ref=ids.ref, base=ids.base, qvel_ids=ids.qvel_ids, qpos_ids=ids.qpos_ids,
+                 goal_pos=arm.goal_pos, goal_ori=arm.goal_ori, kp=arm.kp, kd=arm.kd, initial_joint=arm.initial_joint,
+                 ref_pos=arm.ref_pos, ref_ori_mat=arm.ref_ori_mat, ref_pos_vel=arm.ref_pos_vel,
+                 ref_ori_vel=arm.ref_ori_vel, J_pos=arm.J_pos, J_ori=arm.J_ori, J_full=arm.J_full,
+                 grip_qpos_ids=ids.grip_qpos_ids, grip_qvel_ids=ids.grip_qvel_ids, grip_bias=ids.grip_bias,
+                 grip_weight=ids.grip_weight, grip_goal_qvel=np.asarray(grip.goal_qvel, np.float64),
+                 act_arm=ids.act_ids["right"], low_arm=ids.low["right"], high_arm=ids.high["right"],
+                 act_grip=ids.act_ids["right_gripper"], low_grip=ids.low["right_gripper"],
+                 high_grip=ids.high["right_gripper"])
+    ids.args = tuple(named[k] for k in OSC_ARGS)
     ids.data = d
 
 
@@ -239,10 +249,16 @@ _mj_jacSite = numba.types.ExternalFunction(
 _mj_fullM = numba.types.ExternalFunction("mj_fullM", numba.types.void(_ADDRESS, _ADDRESS, _ADDRESS))
 
 
+# where the substep's MuJoCo outputs sit in `bind`'s tuple (compile-time constants for numba)
+_MASS, _JACP, _JACR, _JACP_BASE, _JACR_BASE, _REF, _BASE = (
+    OSC_ARGS.index(k) for k in ("mass_full", "jacp", "jacr", "jacp_base", "jacr_base", "ref", "base"))
+
+
 @numba.njit(cache=True)
 def _substep_kernel(model, data, qM, args):
     """One substep after its mj_step1: `substep`'s three MuJoCo calls, then the OSC kernel."""
-    mass, jacp, jacr, jacp_base, jacr_base, ref, base = args[6], args[7], args[8], args[9], args[10], args[11], args[12]
+    mass, jacp, jacr = args[_MASS], args[_JACP], args[_JACR]
+    jacp_base, jacr_base, ref, base = args[_JACP_BASE], args[_JACR_BASE], args[_REF], args[_BASE]
     _mj_jacSite(model, data, jacp.ctypes.data, jacr.ctypes.data, ref)
     _mj_jacSite(model, data, jacp_base.ctypes.data, jacr_base.ctypes.data, base)
     _mj_fullM(model, mass.ctypes.data, qM.ctypes.data)
@@ -255,10 +271,7 @@ def _control_kernel(model, data, substeps, qM, args):
     mj_step2, then `substeps - 1` times mj_step1, the lean substep, mj_step2. The last substep's controller
     state is returned."""
     _mj_step2(model, data)
-    _mj_step1(model, data)
-    out = _substep_kernel(model, data, qM, args)
-    _mj_step2(model, data)
-    for _ in range(substeps - 2):
+    for _ in range(substeps - 1):
         _mj_step1(model, data)
         out = _substep_kernel(model, data, qM, args)
         _mj_step2(model, data)
