@@ -42,7 +42,7 @@ BASELINE = {"horizon": 500, "data": "data/hammer_cleanup.hdf5", "demos": 100, "s
 MAIN = ("goal", "time-1", "pds-l1")
 ARMS = {"1. horizon": (("horizon",), MAIN), "2. data origin": (("data",), MAIN),
         "3. goal source": (("goal_source",), MAIN), "4. scale": (("data", "demos", "steps"), MAIN),
-        "5. checkpoint": (("at_step", "steps"), MAIN), "6. training seeds": (("seed",), MAIN),
+        "5. checkpoint": (("at_step", "steps"), MAIN), "6. training seeds": (("data", "seed"), MAIN),
         "7. plain BC-RNN": (("data", "demos"), ("goal", "bc-rnn"))}
 
 
@@ -98,14 +98,27 @@ def row_stats(recs):
             "timeouts_by_step": dict(sorted(collections.Counter(r.get("reached", -1) for r in out).items()))}
 
 
-def arm_rows(records, varied, policies=MAIN):
-    """{(policy, values of the varied settings): stats} for one arm."""
+# an arm whose rows only mean something side by side: its files without a second value of the setting are left out
+SPREAD = {"6. training seeds": "seed"}
+
+
+def arm_rows(records, varied, policies=MAIN, spread=None):
+    """{(policy, values of the varied settings): stats} for one arm. `spread`: keep only the (policy, other
+    settings) that have records at more than one value of this setting (the training seeds' arm: a file
+    trained once says nothing about the spread between runs)."""
     groups = {}
     for rec in records:
         s = settings(rec)
         if rec["task"] == TASK and rec["obs"] == "state" and rec["policy"] in policies and in_arm(s, varied):
             # the data's content hash last: a file remade on another machine type is another row (other bytes)
             groups.setdefault((rec["policy"], *(s[k] for k in varied), s["version"]), []).append(rec)
+    if spread:
+        at = 1 + varied.index(spread)
+        rest = lambda k: k[:at] + k[at + 1:]
+        values = collections.defaultdict(set)
+        for k in groups:
+            values[rest(k)].add(k[at])
+        groups = {k: v for k, v in groups.items() if len(values[rest(k)]) > 1}
     order = lambda kv: tuple((isinstance(v, str), v) for v in kv[0])          # by policy, then numbers as numbers
     return {k: row_stats(v) for k, v in sorted(groups.items(), key=order)}
 
@@ -131,6 +144,42 @@ def curve(rows, x, path, title, xlabel="horizon (steps)"):
                     label=f"{policy} [{version}]")
     ax.set(ylim=(0, 1), xlabel=xlabel, ylabel="success", title=title)
     ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def scale_points(records):
+    """Arm 4's (and arm 7's) points: {(policy, steps): [(demos, mean, std), ...]} on the calibrated operator's
+    files only. Those are the versions (content hashes) that a record marked `sources: calibrated` trained
+    on, under whatever path a record read them by; the fixed operator's files would otherwise join the
+    100-demo point."""
+    calibrated = {settings(r)["version"] for r in records if r.get("sources") == "calibrated"}
+    groups = {}
+    for rec in records:
+        s = settings(rec)
+        if (rec["task"] == TASK and rec["obs"] == "state" and rec["policy"] in MAIN + ("bc-rnn",)
+                and s["version"] in calibrated and in_arm(s, ("data", "demos", "steps"))):
+            groups.setdefault((rec["policy"], s["steps"]), {}).setdefault(s["demos"], []).append(rec)
+    return {k: [(n, *evaluation.summarise(recs)[:2]) for n, recs in sorted(by.items())] for k, by in sorted(groups.items())}
+
+
+def scale_curve(points, path):
+    """Success against the number of demos (log axis), a line per (policy, steps); None without points."""
+    if not points:
+        return None
+    plt = artifacts.pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for (policy, steps), pts in points.items():
+        ax.errorbar([p[0] for p in pts], [p[1] for p in pts], [p[2] for p in pts], marker="o", capsize=3,
+                    linestyle="--" if policy == "bc-rnn" else "-", label=f"{policy}, {steps} steps")
+    ticks = sorted({p[0] for pts in points.values() for p in pts})
+    ax.set(xscale="log", ylim=(0, 1), xlabel="generated demos", ylabel="success",
+           title="HammerCleanup: success against data and steps")
+    ax.set_xticks(ticks, [str(n) for n in ticks])
+    ax.minorticks_off()
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -165,7 +214,7 @@ def report(args):
     os.makedirs(args.out, exist_ok=True)
     parts, plots = [], []
     for name, (varied, policies) in ARMS.items():
-        rows = arm_rows(records, varied, policies)
+        rows = arm_rows(records, varied, policies, SPREAD.get(name))
         if not rows:
             continue
         parts.append(markdown(name, varied, rows))
@@ -179,6 +228,8 @@ def report(args):
         if name == "1. horizon":
             plots.append(curve(rows, 1, os.path.join(args.out, "diagnosis_horizon.png"),
                                "HammerCleanup: success against horizon"))
+    scale = scale_curve(scale_points(records), os.path.join(args.out, "diagnosis_scale.png"))
+    plots += [scale] if scale else []
     text = "\n\n".join(parts)
     if args.doc:
         table1.into_markdown(args.doc, "<!-- diagnosis -->", text, end="<!-- /diagnosis -->", flag="--doc")

@@ -210,3 +210,35 @@ def test_demo_lengths_are_the_files_own(coffee_file, tmp_path):
     assert got["fraction_of_horizon"] == pytest.approx(T.mean() / 400) and got["kind"] == "scripted"
     assert (f"| {path} | {version} | scripted | 2 | {T.mean():.0f} ± {T.std():.0f} | {T.mean() / 400:.2f} |"
             in diagnosis.lengths_table(known))
+
+
+def test_training_seeds_arm_keeps_files_trained_more_than_once_and_the_scale_curve_its_lineage(tmp_path):
+    """Arm 6's rows are the files with two or more training seeds (a file trained once shows no spread); the
+    scale curve draws only the calibrated operator's files, found by content hash whatever path read them."""
+    from common import artifacts
+    diagnosis = importlib.import_module("paper.diagnosis")
+
+    def record(name, seed, dataset, version, demos=100, sources=None, win=1):
+        rolls = [{"success": win, "steps": 300 if win else 500, "draw": 0, "fluctuations": 0, "reached": 4 if win else 2}]
+        outcome = {"task": "hammer_cleanup", "horizon": 0, "steps": 5000, "seed": seed,
+                   "dataset_fingerprint": version + "0123"}
+        rec = {"task": "hammer_cleanup", "obs": "state", "policy": "goal", "scale": "course", "seed": 0,
+               "outcome": outcome, "rollouts": rolls, "args": {"task": "hammer_cleanup", "policy": "goal",
+                                                                "scale": "course", "demos": demos, "steps": 5000,
+                                                                "seed": seed, "dataset": dataset}}
+        rec.update({"sources": sources} if sources else {})
+        artifacts.write_json(evaluation.cell_path(str(tmp_path), "hammer_cleanup", "state", "goal", "course", name, 0),
+                             rec)
+
+    record("a0", 0, "", "aaaaaa")
+    record("a1", 1, "", "aaaaaa")
+    record("b0", 0, "data/other.hdf5", "bbbbbb")                 # trained once: not in arm 6
+    rows = diagnosis.arm_rows(evaluation.load_cells(str(tmp_path)), ("data", "seed"), spread="seed")
+    assert list(rows) == [("goal", "data/hammer_cleanup.hdf5", 0, "aaaaaa"), ("goal", "data/hammer_cleanup.hdf5", 1, "aaaaaa")]
+    assert diagnosis.scale_points(evaluation.load_cells(str(tmp_path))) == {}                  # none calibrated
+    record("c0", 0, "data/hammer_cleanup_d300.hdf5", "cccccc", demos=300, sources="calibrated")
+    record("c1", 0, "data/diag/calibrated.hdf5", "dddddd", sources="calibrated")
+    record("d0", 0, "data/diag/untagged.hdf5", "dddddd", win=0)   # the same content, by an older record: joins
+    points = diagnosis.scale_points(evaluation.load_cells(str(tmp_path)))
+    assert points == {("goal", 5000): [(100, 0.5, 0.5), (300, 1.0, 0.0)]}       # aaaaaa and bbbbbb left out
+    assert diagnosis.scale_curve(points, str(tmp_path / "s.png")) == str(tmp_path / "s.png")
