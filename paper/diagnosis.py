@@ -228,6 +228,20 @@ def report(args):
         if name == "1. horizon":
             plots.append(curve(rows, 1, os.path.join(args.out, "diagnosis_horizon.png"),
                                "HammerCleanup: success against horizon"))
+        if name == "5. checkpoint":
+            # a run's kept checkpoints by training step (its last, at_step 0, at the run's length); runs kept once
+            # (a line of one point) are left out
+            along = {}
+            for (policy, at, steps, version), st in rows.items():
+                pts = along.setdefault((policy, steps, version), {})
+                if at == 0 or (at or steps) not in pts:           # the last with its 3 seeds over its 1-seed twin
+                    # error bars: the std over seeds, or the binomial error where one seed was evaluated
+                    pts[at or steps] = st if st["seeds"] > 1 else {**st, "std": st["binomial"]}
+            kept = {(f"{p} ({n} steps)", x, v): st for (p, n, v), pts in along.items() if len(pts) > 1
+                    for x, st in pts.items()}
+            if kept:
+                plots.append(curve(kept, 1, os.path.join(args.out, "diagnosis_checkpoints.png"),
+                                   "HammerCleanup: success along one run", xlabel="training step"))
     scale = scale_curve(scale_points(records), os.path.join(args.out, "diagnosis_scale.png"))
     plots += [scale] if scale else []
     text = "\n\n".join(parts)
