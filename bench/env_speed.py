@@ -44,7 +44,7 @@ PARTS = (("the compiled control step: 24 substeps, MuJoCo's physics and the OSC 
           ("_control_kernel",)),
          ("MuJoCo from Python (the first substep's mj_step1, mj_forward after the substeps)",
           ("mj_step1", "mj_step2", "mj_forward")),
-         ("the policy step through robosuite (goal, first substep's torques, proprio history)",
+         ("the policy step through robosuite's controllers (the goal, the first substep's torques)",
           ("robots/", "controllers/", "control_utils", "opspace_matrices", "nullspace_torques", "orientation_error")),
          ("observables (robosuite's machinery and the object vector)", ("observables.py", "object_vector",
                                                                         "_update_observables", "_get_observations")))

@@ -293,11 +293,15 @@ class TableTask(ManipulationEnv):
         return self._get_observations(), reward, done, info
 
     def _pre_action(self, action, policy_step=False):
-        """robosuite's, except the 24 substeps between goals: lean_control's, the same torques bitwise."""
+        """robosuite's, except the 24 substeps between goals: lean_control's, the same torques bitwise; on the
+        compiled path the goal's substep too, through robosuite's controllers without the robot's history."""
         if policy_step or self._lean_ids is None:
-            super()._pre_action(action, policy_step)
+            arm = self.robots[0].composite_controller.part_controllers.get("right")
+            if policy_step and self.lean is True and self._lean_ids is not None and self._lean_ids.arm is arm:
+                lean_control.policy_step(self, self._lean_ids, action)   # robosuite's, without its history
+            else:
+                super()._pre_action(action, policy_step)
             if policy_step and self.lean:
-                arm = self.robots[0].composite_controller.part_controllers.get("right")
                 if not lean_control.supported(self):
                     self._lean_ids = None
                 elif self._lean_ids is None or self._lean_ids.arm is not arm:

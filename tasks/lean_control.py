@@ -15,7 +15,8 @@ numba kernels for the OSC matrices, and the same controller state left behind. N
 about the control changes: tests/test_lean_control.py steps two envs side by side, one
 through robosuite's path and one through this, and requires the simulation states to be
 bitwise equal. The first substep of each control step (where the new goal is set) still
-goes through robosuite. Any other configuration falls back to robosuite
+goes through robosuite's controllers (`policy_step`, on the compiled path without the robot's
+proprioceptive history). Any other configuration falls back to robosuite
 (`supported(env)` is False).
 
 `substep` is the computation written out in numpy, to read. `control_step_compiled`, the one an
@@ -99,6 +100,27 @@ class Ids:
         self.grip_qpos_ids, self.grip_qvel_ids = as_ints(self.grip_qpos), as_ints(self.grip_qvel)
         self.act_ids = {p: as_ints(i) for p, i in self.act.items()}
         self.jacp_base, self.jacr_base = np.zeros((3, nv)), np.zeros((3, nv))
+
+
+def policy_step(env, ids, action):
+    """The first substep of a control step, up to its torques: what robosuite's `robot.control(action,
+    policy_step=True)` does (the new goal, the torques, the clipped controls), through robosuite's own
+    controller calls.
+
+    DEVIATION (the compiled path, `lean=True`, only): the robot's proprioceptive history (its recent_* buffers
+    of qpos, actions, torques and the eef's pose, velocity, acceleration and force-torque) is not recorded.
+    It feeds only robosuite's energy and force-torque integrals (`js_energy`, `ee_ft_integral`, read by its
+    Wipe task), which no observation, reward or task here reads, and its ten-step averages cost about as much
+    as the torques. The simulation is the same bit for bit (tests/test_lean_control.py)."""
+    robot = env.robots[0]
+    if len(action) != robot.action_dim:
+        raise AssertionError(f"environment got invalid action dimension -- expected {robot.action_dim}, got {len(action)}")
+    controllers = robot.composite_controller
+    controllers.update_state()
+    controllers.set_goal(action)
+    ctrl = env.sim.data.ctrl
+    for part, applied in controllers.run_controller(robot._enabled_parts).items():
+        ctrl[ids.act[part]] = np.clip(applied, ids.low[part], ids.high[part])
 
 
 def substep(env, ids):

@@ -70,6 +70,24 @@ def test_scripted_demo_bitwise_equal(data):
     assert np.array_equal(ep0["states"], ep1["states"]) and np.array_equal(ep0["actions"], ep1["actions"])
 
 
+def test_the_compiled_path_skips_only_the_robots_history():
+    """The deliberate difference: on the compiled path the goal's substep does not record the robot's
+    proprioceptive history (robosuite's energy integrals read it, nothing here does); the numpy path does,
+    as robosuite does. The state and the controls are equal all the same."""
+    envs = _pair("coffee", PATHS)
+    rng = np.random.default_rng(3)
+    acts = rng.uniform(-1, 1, (6, 7))
+    for a in acts:
+        for e in envs:
+            e.step(a)
+    assert len({e.sim.get_state().flatten().tobytes() for e in envs}) == 1
+    (r0, r1, r2) = (e.robots[0] for e in envs)
+    assert np.array_equal(r0.recent_actions.current, acts[-1]) and np.array_equal(r1.recent_actions.current, acts[-1])
+    assert np.array_equal(r0.recent_ee_acc["right"].current, r1.recent_ee_acc["right"].current)
+    # the first step went through robosuite (the lean ids are made there); none after it was recorded
+    assert np.array_equal(r2.recent_actions.current, acts[0])
+
+
 def test_other_configurations_fall_back():
     """A controller setup lean_control was not written for goes through robosuite."""
     env = _pair("coffee")[1]
