@@ -84,6 +84,12 @@ def in_arm(s, varied):   # every setting but the arm's own (and the data's versi
     return all(s[k] == v for k, v in BASELINE.items() if k not in varied)
 
 
+def arm_record(rec, s, varied, policies):
+    """A record of this diagnosis (the task, state observations, one of `policies`) that the arm varying
+    `varied` keeps (s: its settings)."""
+    return rec["task"] == TASK and rec["obs"] == "state" and rec["policy"] in policies and in_arm(s, varied)
+
+
 def row_stats(recs):
     """Success mean ± std over seeds, the binomial error over all rollouts, and the timeouts (failures that
     ran the horizon) with the plan step they reached: {reached: count}."""
@@ -109,7 +115,7 @@ def arm_rows(records, varied, policies=MAIN, spread=None):
     groups = {}
     for rec in records:
         s = settings(rec)
-        if rec["task"] == TASK and rec["obs"] == "state" and rec["policy"] in policies and in_arm(s, varied):
+        if arm_record(rec, s, varied, policies):
             # the data's content hash last: a file remade on another machine type is another row (other bytes)
             groups.setdefault((rec["policy"], *(s[k] for k in varied), s["version"]), []).append(rec)
     if spread:
@@ -159,8 +165,7 @@ def scale_points(records):
     groups = {}
     for rec in records:
         s = settings(rec)
-        if (rec["task"] == TASK and rec["obs"] == "state" and rec["policy"] in MAIN + ("bc-rnn",)
-                and s["version"] in calibrated and in_arm(s, ("data", "demos", "steps"))):
+        if s["version"] in calibrated and arm_record(rec, s, ("data", "demos", "steps"), MAIN + ("bc-rnn",)):
             groups.setdefault((rec["policy"], s["steps"]), {}).setdefault(s["demos"], []).append(rec)
     return {k: [(n, *evaluation.summarise(recs)[:2]) for n, recs in sorted(by.items())] for k, by in sorted(groups.items())}
 
