@@ -22,6 +22,7 @@ Imports common/artifacts.py, common/cli.py, paper/table1.py (into_markdown), tas
 import collections
 import glob
 import importlib
+import json
 import os
 from dataclasses import dataclass
 
@@ -156,17 +157,21 @@ def curve(rows, x, path, title, xlabel="horizon (steps)"):
     return path
 
 
-def scale_points(records):
-    """Arm 4's (and arm 7's) points: {(policy, steps): [(demos, mean, std), ...]} on the calibrated operator's
-    files only. Those are the versions (content hashes) that a record marked `sources: calibrated` trained
-    on, under whatever path a record read them by; the fixed operator's files would otherwise join the
-    100-demo point."""
+def scale_points(records, known=None):
+    """Arm 4's (and arm 7's) points: {(policy, steps, sources): [(demos, mean, std), ...]} on the calibrated
+    operator's files only. Those are the versions (content hashes) that a record marked `sources: calibrated`
+    trained on, under whatever path a record read them by; the fixed operator's files would otherwise join
+    the 100-demo point. `sources`: the first 6 digits of the source file's hash the data were generated from,
+    as lengths.json records it (known: its entries), "?" where it records none; so one machine type's files
+    (nested demos from one source file) make a line, and another's files a line of their own."""
     calibrated = {settings(r)["version"] for r in records if r.get("sources") == "calibrated"}
+    lineage = {k["fingerprint"][:6]: k.get("source_fingerprint", "?")[:6] for k in (known or {}).values()}
     groups = {}
     for rec in records:
         s = settings(rec)
         if s["version"] in calibrated and arm_record(rec, s, ("data", "demos", "steps"), MAIN + ("bc-rnn",)):
-            groups.setdefault((rec["policy"], s["steps"]), {}).setdefault(s["demos"], []).append(rec)
+            line = (rec["policy"], s["steps"], lineage.get(s["version"], "?"))
+            groups.setdefault(line, {}).setdefault(s["demos"], []).append(rec)
     return {k: [(n, *evaluation.summarise(recs)[:2]) for n, recs in sorted(by.items())] for k, by in sorted(groups.items())}
 
 
@@ -176,9 +181,10 @@ def scale_curve(points, path):
         return None
     plt = artifacts.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for (policy, steps), pts in points.items():
+    for (policy, steps, source), pts in points.items():
         ax.errorbar([p[0] for p in pts], [p[1] for p in pts], [p[2] for p in pts], marker="o", capsize=3,
-                    linestyle="--" if policy == "bc-rnn" else "-", label=f"{policy}, {steps} steps")
+                    linestyle="--" if policy == "bc-rnn" else "-",
+                    label=f"{policy}, {steps} steps" + ("" if source == "?" else f" [sources {source}]"))
     ticks = sorted({p[0] for pts in points.values() for p in pts})
     ax.set(xscale="log", ylim=(0, 1), xlabel="generated demos", ylabel="success",
            title="HammerCleanup: success against data and steps")
@@ -247,7 +253,8 @@ def report(args):
             if kept:
                 plots.append(curve(kept, 1, os.path.join(args.out, "diagnosis_checkpoints.png"),
                                    "HammerCleanup: success along one run", xlabel="training step"))
-    scale = scale_curve(scale_points(records), os.path.join(args.out, "diagnosis_scale.png"))
+    known = artifacts.read(os.path.join(args.results, "lengths.json"), artifacts.read_json, "lengths record")
+    scale = scale_curve(scale_points(records, known), os.path.join(args.out, "diagnosis_scale.png"))
     plots += [scale] if scale else []
     text = "\n\n".join(parts)
     if args.doc:
@@ -267,16 +274,22 @@ class Lengths:
 
 
 def demo_lengths(path):
-    """The lengths of a file's demos that the training reads (train and valid splits), and how it was made."""
+    """The lengths of a file's demos that the training reads (train and valid splits), and how it was made: for a
+    generated file also its sources' content hash and its attempts (its generation record), so that files made
+    from one source file, whose demos nest (attempt i is the same attempt in each), can be told from files
+    made from another (another machine type's sources: other bytes)."""
     data = evaluation.data
     with data.open_dataset(path) as f:
         m = data.masks(f)
         names = [n for k, v in m.items() if k != "failed" for n in v]
         lengths = np.array([f["data"][n]["actions"].shape[0] for n in names])
         env = data.env_args(f)
+        made = f["data"].attrs.get("mimicgen")
     Env, _ = tasks.get(tasks.resolve(env.get("task") or env["env_name"]))
+    made = json.loads(made) if made is not None else {}
     return {"demos": int(len(lengths)), "mean": float(lengths.mean()), "std": float(lengths.std()),
-            "fraction_of_horizon": float(lengths.mean() / Env.horizon_default), "kind": evaluation.mimicgen.kind(path)}
+            "fraction_of_horizon": float(lengths.mean() / Env.horizon_default), "kind": evaluation.mimicgen.kind(path),
+            **({"source_fingerprint": made["source_fingerprint"], "attempts": made["attempts"]} if made else {})}
 
 
 def write_lengths(args):

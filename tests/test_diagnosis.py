@@ -212,6 +212,20 @@ def test_demo_lengths_are_the_files_own(coffee_file, tmp_path):
             in diagnosis.lengths_table(known))
 
 
+@pytest.mark.slow
+def test_a_generated_files_lengths_name_its_sources(generated_run, tmp_path):
+    """A generated file's entry carries its sources' content hash and its attempt count, read back from the
+    file's generation record, so the scale curve can keep one source file's nested files on one line."""
+    diagnosis = importlib.import_module("paper.diagnosis")
+    path, _ = generated_run
+    got = diagnosis.demo_lengths(path)
+    source = os.path.join(os.path.dirname(path), "coffee_source.hdf5")
+    assert got["kind"] == "generated" and got["source_fingerprint"] == artifacts.fingerprint(source)
+    with data.open_dataset(path) as f:
+        n_all = len(f["data"].keys())                     # the successes and the kept failures: every attempt
+    assert got["attempts"] == n_all and got["demos"] == 2
+
+
 def test_training_seeds_arm_keeps_files_trained_more_than_once_and_the_scale_curve_its_lineage(tmp_path):
     """Arm 6's rows are the files with two or more training seeds (a file trained once shows no spread); the
     scale curve draws only the calibrated operator's files, found by content hash whatever path read them."""
@@ -240,5 +254,11 @@ def test_training_seeds_arm_keeps_files_trained_more_than_once_and_the_scale_cur
     record("c1", 0, "data/diag/calibrated.hdf5", "dddddd", sources="calibrated")
     record("d0", 0, "data/diag/untagged.hdf5", "dddddd", win=0)   # the same content, by an older record: joins
     points = diagnosis.scale_points(evaluation.load_cells(str(tmp_path)))
-    assert points == {("goal", 5000): [(100, 0.5, 0.5), (300, 1.0, 0.0)]}       # aaaaaa and bbbbbb left out
+    assert points == {("goal", 5000, "?"): [(100, 0.5, 0.5), (300, 1.0, 0.0)]}       # aaaaaa and bbbbbb left out
+    # a 1000-demo file made from another machine's sources (eeeeee): its own line, not pooled with the others
+    record("e0", 0, "data/hammer_cleanup_d1000.hdf5", "eeeeee", demos=1000, sources="calibrated", win=0)
+    known = {"x@cccccc": {"fingerprint": "cccccc0123"}, "y@eeeeee": {"fingerprint": "eeeeee0123",
+                                                                      "source_fingerprint": "5005ce0123"}}
+    points = diagnosis.scale_points(evaluation.load_cells(str(tmp_path)), known)
+    assert points == {("goal", 5000, "?"): [(100, 0.5, 0.5), (300, 1.0, 0.0)], ("goal", 5000, "5005ce"): [(1000, 0.0, 0.0)]}
     assert diagnosis.scale_curve(points, str(tmp_path / "s.png")) == str(tmp_path / "s.png")
