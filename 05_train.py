@@ -73,7 +73,7 @@ class Args:
     """goal, time-1, time-2, visual-1, visual-2, language-1, pds-t2, pds-v1, pds-v2, pds-l1 (paper spellings too);
     bc-rnn, a baseline outside Table I (the goal policy without its goal)"""
     scale: str = scales.DEFAULT
-    """course (a 2-core laptop; these defaults) | paper (the paper's sizes); the sizes of each: common/scales.py"""
+    """course (a 2-core laptop; these defaults) | lab | paper (the paper's sizes); each one's sizes: common/scales.py"""
     steps: cli.Count = scales.COURSE["steps"]
     """gradient steps"""
     demos: cli.Count = scales.COURSE["demos"]

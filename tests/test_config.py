@@ -166,6 +166,17 @@ def test_one_scale_table_gives_both_scales_and_the_defaults_agree():
         training.at_scale("huge")
 
 
+def test_the_lab_scale_is_the_course_with_three_times_the_demos_and_four_times_the_steps():
+    lab, course = training.at_scale("lab"), training.at_scale("course")
+    assert (lab.demos, lab.steps) == (3 * course.demos, 4 * course.steps) == (300, 20_000)
+    assert dataclasses.replace(lab, demos=course.demos, steps=course.steps, scale="course") == course
+    assert dataclasses.replace(evaluation.at_scale("lab"), demos=100, steps=5000, scale="course") == evaluation.Args()
+    # its own data file and run folder, so a lab cell never reads the course's 100 demos or checkpoint
+    paths = training.with_paths(dataclasses.replace(lab, task="hammer_cleanup", threads=1))
+    assert paths.dataset == os.path.join("data", "hammer_cleanup_lab.hdf5")
+    assert paths.run == os.path.join("runs", "hammer_cleanup", "state", "lab", lab.policy)
+
+
 def run(script, *args, code=None):
     cmd = [sys.executable, script, *args] if code is None else [sys.executable, "-c", code, *args]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
