@@ -2,9 +2,10 @@
 
   course  a 2-core laptop. It is the command line's default and the default of the configurations that run
           a cell (05's, 06's and 08's Args). DEVIATION: smaller networks, fewer steps, demos and rollouts.
-  lab     the course networks and evaluation with three times the demos and four times the steps: the
-          smallest step from the course that lifted both HammerCleanup policies in docs/diagnosis.md
-          (arm 4), at about three times a course cell's cost. DEVIATION, as the course's.
+  lab     the course networks and evaluation with the paper's 1000 demos and four times the course's steps:
+          the step up from the course that lifted both HammerCleanup policies by more than the spread
+          between training runs in docs/diagnosis.md (arm 4), at about three times a course cell's cost.
+          DEVIATION, as the course's.
   paper   the paper's sizes (Sec. V; robomimic's where the paper defers to it). They are the defaults of the
           chapters' model configurations (03's planner, 04's policy), which are the paper's.
 
@@ -23,7 +24,7 @@ DEFAULT = "course"
 
 TABLE = {
     # field                    course        lab           paper       the paper's value: where it comes from
-    "demos":                   (100,         300,          1000),      # Sec. V-A: MimicGen's 1000 per task
+    "demos":                   (100,         1000,         1000),      # Sec. V-A: MimicGen's 1000 per task
     "steps":                   (5_000,       20_000,       100_000),   # gradient steps (robomimic's scale)
     "batch":                   (64,          64,           100),       # state windows per step (robomimic)
     "lr":                      (1e-3,        1e-3,         1e-4),      # Adam (robomimic)

@@ -166,9 +166,9 @@ def test_one_scale_table_gives_both_scales_and_the_defaults_agree():
         training.at_scale("huge")
 
 
-def test_the_lab_scale_is_the_course_with_three_times_the_demos_and_four_times_the_steps():
+def test_the_lab_scale_is_the_course_with_the_papers_demos_and_four_times_the_steps():
     lab, course = training.at_scale("lab"), training.at_scale("course")
-    assert (lab.demos, lab.steps) == (3 * course.demos, 4 * course.steps) == (300, 20_000)
+    assert (lab.demos, lab.steps) == (training.at_scale("paper").demos, 4 * course.steps) == (1000, 20_000)
     assert dataclasses.replace(lab, demos=course.demos, steps=course.steps, scale="course") == course
     assert dataclasses.replace(evaluation.at_scale("lab"), demos=100, steps=5000, scale="course") == evaluation.Args()
     # its own data file and run folder, so a lab cell never reads the course's 100 demos or checkpoint
