@@ -3,9 +3,8 @@
   course  a 2-core laptop. It is the command line's default and the default of the configurations that run
           a cell (05's, 06's and 08's Args). DEVIATION: smaller networks, fewer steps, demos and rollouts.
   lab     the course networks and evaluation with the paper's 1000 demos and four times the course's steps:
-          the step up from the course that lifted both HammerCleanup policies by more than the spread
-          between training runs in docs/diagnosis.md (arm 4), at about three times a course cell's cost.
-          DEVIATION, as the course's.
+          the step up that lifted both HammerCleanup policies in docs/diagnosis.md (arm 4), by about one
+          training run's spread; about three times a course cell's cost. DEVIATION, as the course's.
   paper   the paper's sizes (Sec. V; robomimic's where the paper defers to it). They are the defaults of the
           chapters' model configurations (03's planner, 04's policy), which are the paper's.
 
