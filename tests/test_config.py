@@ -170,7 +170,7 @@ def test_the_lab_scale_is_the_course_with_the_papers_demos_and_four_times_the_st
     lab, course = training.at_scale("lab"), training.at_scale("course")
     assert (lab.demos, lab.steps) == (training.at_scale("paper").demos, 4 * course.steps) == (1000, 20_000)
     assert dataclasses.replace(lab, demos=course.demos, steps=course.steps, scale="course") == course
-    assert dataclasses.replace(evaluation.at_scale("lab"), demos=100, steps=5000, scale="course") == evaluation.Args()
+    assert dataclasses.replace(evaluation.at_scale("lab"), demos=course.demos, steps=course.steps, scale="course") == evaluation.Args()
     # its own data file and run folder, so a lab cell never reads the course's 100 demos or checkpoint
     paths = training.with_paths(dataclasses.replace(lab, task="hammer_cleanup", threads=1))
     assert paths.dataset == os.path.join("data", "hammer_cleanup_lab.hdf5")
