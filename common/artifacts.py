@@ -6,7 +6,10 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
   wrote (so it can find the work done rather than redo or corrupt it).
 - `fingerprint(path)`: the file's content hash. A sidecar, a checkpoint and a record carry
   the fingerprint of the dataset they were built from, so a replaced dataset makes them
-  stale whatever its size or modification time.
+  stale whatever its size or modification time. For an HDF5 file it hashes what the file holds
+  (every array's values, dtype and shape, every attribute but the three that say where the file
+  came from), not its bytes: the same episodes written by another writer, with other chunks or
+  compression, get the same fingerprint.
 - `set_aside(path, why)`: a corrupted or retired file is moved, never deleted, to
   `<path>.<why>-<time>`, and the caller says where it went; `read(path, reader, what)` does
   it for a file its reader cannot read, and names the file in a one-line error.
@@ -19,7 +22,7 @@ sidecars, VIP weights, checkpoints, result records), kept safe.
 - `pyplot()` / `save_figure(fig, path)` / `heatmap(...)`: figures go to files (matplotlib's Agg
   backend); `heatmap` draws Table I's grid of rates, `plot_losses` a run's training curves.
 
-Imported by 01_data.py and later chapters; imports tasks' UserError, numpy, torch (to save) and
+Imported by 01_data.py and later chapters; imports tasks' UserError, h5py (to fingerprint a dataset), numpy, torch (to save) and
 matplotlib (on its Agg backend, to draw).
 """
 import contextlib
@@ -39,6 +42,7 @@ import subprocess
 import sys
 import time
 
+import h5py
 import matplotlib
 import numpy as np
 import torch
@@ -89,17 +93,63 @@ def interrupt_flag():
             signal.signal(sig, handler)
 
 
+# Attributes that record where a file came from rather than what a chapter reads from it: a demo's MJCF
+# (`model_file`, which holds the install path of robosuite's meshes), a generated file's generation record
+# (`mimicgen`, the source's fingerprint among it) and an image file's frames record (`frames_from`)
+PROVENANCE = ("model_file", "mimicgen", "frames_from")
+
+
 def fingerprint(path):
-    """sha256 of the file's bytes, first 16 hex digits."""
+    """The file's content hash, first 16 hex digits: `content_hash` for an HDF5 file, else sha256 of its bytes."""
     st = os.stat(path)
     key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
     if key not in _HASHES:
-        h = hashlib.sha256()
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        _HASHES[key] = h.hexdigest()[:16]
+        _HASHES[key] = content_hash(path) if h5py.is_hdf5(path) else bytes_hash(path)
     return _HASHES[key]
+
+
+def bytes_hash(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def content_hash(path):
+    """sha256 over an HDF5 file's objects in sorted path order: each one's path, then a dataset's dtype
+    (little-endian), shape and values (strings as text, whatever their storage), then its attributes but
+    PROVENANCE, by name, as JSON. Chunking, compression, object order and the writing library do not enter."""
+    h = hashlib.sha256()
+    with h5py.File(path, "r") as f:
+        names = [""]
+        f.visit(names.append)
+        for name in sorted(names):
+            obj = f[name] if name else f
+            h.update(f"\0{name}\0".encode())
+            if isinstance(obj, h5py.Dataset):
+                a = np.asarray(obj[()])
+                if a.dtype.kind in "SUO":    # fixed- or variable-length strings: their text
+                    h.update(json.dumps([list(a.shape), plain(a)]).encode())
+                else:
+                    a = np.ascontiguousarray(a, a.dtype.newbyteorder("<"))
+                    h.update(f"{a.dtype.str}{a.shape}".encode())
+                    h.update(a.tobytes())
+            for k in sorted(obj.attrs):
+                if k not in PROVENANCE:
+                    h.update(json.dumps([k, plain(obj.attrs[k])]).encode())
+    return h.hexdigest()[:16]
+
+
+def plain(v):
+    """An HDF5 value as JSON's: text for bytes, lists for arrays, Python numbers for numpy's."""
+    if isinstance(v, bytes):
+        return v.decode("utf-8", "replace")
+    if isinstance(v, np.ndarray):
+        return [plain(x) for x in v.tolist()] if v.dtype.kind in "SUO" else v.tolist()
+    if isinstance(v, list):
+        return [plain(x) for x in v]
+    return v.item() if isinstance(v, np.generic) else v
 
 
 def set_aside(path, why):
@@ -279,24 +329,29 @@ def commit():
 
 
 def machine(threads=None):
-    """What a record ran on: the CPU's model, its core count, torch's thread count (`threads`, else torch's
-    own setting) and the simulator's and learner's versions. The same clone makes other bytes on another
-    CPU type (docs/data.md), so a record says which."""
+    """What a record ran on: the CPU's model name and its family / model / stepping (one name, "AMD EPYC", has
+    covered three generations here), its core count, torch's thread count (`threads`, else torch's own
+    setting) and the simulator's and learner's versions. The same clone makes other bytes on another CPU
+    type (docs/data.md), so a record says which."""
     if threads is None:
         threads = torch.get_num_threads()
-    cpu = "unknown"
+    info = {}
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+            for line in f:
+                k, _, v = line.partition(":")
+                info.setdefault(k.strip(), v.strip())
     except OSError:
         pass
+    cpu = {"cpu": info.get("model name", "unknown"),
+           "cpu_id": " ".join(f"{k} {info[k]}" for k in ("cpu family", "model", "stepping") if k in info) or "unknown"}
     versions = {}
     for name in ("torch", "mujoco", "robosuite"):
         try:
             versions[name] = md.version(name)
         except md.PackageNotFoundError:
             versions[name] = "missing"
-    return {"cpu": cpu, "cores": os.cpu_count(), "threads": threads, **versions}
+    return {**cpu, "cores": os.cpu_count(), "threads": threads, **versions}
 
 
 def pyplot():

@@ -51,8 +51,9 @@ def test_layout_round_trip(data, tmp_path):
 
 
 def test_the_same_frames_make_the_same_file(data, tmp_path):
-    """The store keys on a file's bytes, so writing the same episodes again must give the same file.
-    Frames like a camera's (smooth, with a little noise) are what h5py's LZF filter wrote differently."""
+    """Writing the same episodes again gives the same file, byte for byte (the store keys on content, but a
+    byte-identical file is what bench/default_data.py compares). Frames like a camera's (smooth, with a little
+    noise) are what h5py's LZF filter wrote differently."""
     from common import artifacts
     rng = np.random.default_rng(0)
     T, ramp = 20, np.add.outer(np.arange(84), np.arange(84))[None, :, :, None]           # (1, 84, 84, 1)
@@ -67,6 +68,57 @@ def test_the_same_frames_make_the_same_file(data, tmp_path):
             assert f["data/demo_0/obs/agentview_image"].compression == "gzip"
             np.testing.assert_array_equal(f["data/demo_0/obs/agentview_image"][()], frames)
     assert len(prints) == 1, prints
+
+
+def rewrite(src, dst, change=None):
+    """Copy an HDF5 file object by object the way another writer might: reversed creation order, its own
+    chunks and compression, text as variable-length strings, another MJCF path; `change(name, array)` may
+    alter an array on the way."""
+    with h5py.File(src, "r") as f, h5py.File(dst, "w") as g:
+        names = []
+        f.visit(names.append)
+        for name in reversed(names):
+            obj = f[name]
+            if isinstance(obj, h5py.Group):
+                g.require_group(name)
+            else:
+                a = obj[()]
+                a = change(name, a) if change else a
+                if a.dtype.kind == "S":
+                    g.create_dataset(name, data=[x.decode() for x in a], dtype=h5py.string_dtype())
+                elif a.ndim:
+                    g.create_dataset(name, data=a, chunks=(1,) + a.shape[1:], compression="lzf", shuffle=True)
+                else:
+                    g.create_dataset(name, data=a)
+        for name in [""] + names:
+            for k, v in (f[name] if name else f).attrs.items():
+                (g[name] if name else g).attrs[k] = "<mujoco meshdir='/elsewhere'/>" if k == "model_file" else v
+
+
+def test_the_fingerprint_is_the_content_not_the_bytes(data, tmp_path):
+    """A file remade with the same episodes by another writer or HDF5 layout keeps its fingerprint (so the
+    records keyed on it stay found); one changed action, or the same values in another dtype, change it."""
+    from common import artifacts
+    rng = np.random.default_rng(1)
+    path, same, other, wider = (str(tmp_path / f"{n}.hdf5") for n in ("a", "same", "other", "wider"))
+    data.write_dataset(path, [fake_episode(rng, T) for T in (9, 13, 6)], {"env_name": "Coffee_D0", "type": 1,
+                                                                          "env_kwargs": {}}, valid_frac=0.34)
+    rewrite(path, same)
+    with open(path, "rb") as a, open(same, "rb") as b:
+        assert a.read() != b.read()                                         # other bytes ...
+    with h5py.File(same, "r") as f:
+        assert f["data/demo_0/actions"].chunks == (1, 7) and f["mask/train"].dtype.kind == "O"
+    assert artifacts.fingerprint(same) == artifacts.fingerprint(path)      # ... the same content
+
+    def nudge(name, a):                                                     # one action of one demo
+        if name == "data/demo_1/actions":
+            a = a.copy()
+            a[4, 2] += 1e-3
+        return a
+    rewrite(path, other, nudge)
+    assert artifacts.fingerprint(other) != artifacts.fingerprint(path)
+    rewrite(path, wider, lambda n, a: a.astype(np.float64) if n.endswith("actions") else a)
+    assert artifacts.fingerprint(wider) != artifacts.fingerprint(path)     # float32 -> float64: other inputs
 
 
 def test_interrupted_write_leaves_nothing(data, tmp_path):

@@ -4,6 +4,7 @@ import dataclasses
 import glob
 import importlib
 import os
+import re
 import subprocess
 import sys
 
@@ -376,13 +377,17 @@ def test_an_image_trials_goal_from_the_unrendered_expert_is_the_rendered_runs(da
 
 def test_a_record_names_its_machine():
     """artifacts.machine against the sources it reads, taken here another way: the CPU's model line of
-    /proc/cpuinfo, the core count, and the imported packages' own version strings."""
+    /proc/cpuinfo and its family / model / stepping, the core count, and the imported packages' own version strings."""
     m = artifacts.machine(3)
     assert m["threads"] == 3 and m["cores"] == os.cpu_count()
     assert (m["torch"], m["mujoco"], m["robosuite"]) == (torch.__version__, mujoco.__version__, robosuite.__version__)
     if os.path.exists("/proc/cpuinfo"):
         models = [line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")]
         assert m["cpu"] == (models[0] if models else "unknown")
+        text = open("/proc/cpuinfo").read().split("\n\n")[0]       # the first processor's block
+        ids = [re.search(rf"^{k}\s*: (\S+)$", text, re.M) for k in ("cpu family", "model", "stepping")]
+        if all(ids):                                                   # e.g. "cpu family 26 model 2 stepping 1"
+            assert m["cpu_id"] == "cpu family {} model {} stepping {}".format(*(i.group(1) for i in ids))
     torch_threads = torch.get_num_threads()
     assert artifacts.machine()["threads"] == torch_threads               # torch's own setting where none is given
 
