@@ -30,7 +30,9 @@ class Table:
     results: str = "results"
     """results folder"""
     where: str = ""
-    """only the rows whose settings match, e.g. data=generated,threads=1,scale=course (docs/results.md's Table I)"""
+    """only the rows whose settings match, e.g. sources=calibrated,scale=course (docs/results.md's Table I);
+    alternatives joined by |; dataset=<fingerprint's first digits> picks a task's data where records of one
+    protocol were made on more than one dataset (the table refuses to pool them)"""
     readme: str = ""
     """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
@@ -83,11 +85,11 @@ def table(args):
         if "sources" in c:   # whose sources generated the data; records made before they were named have none
             settings[row]["sources"] = c["sources"]   # (theirs: the fixed operator's, or the scripted expert's on two tasks)
         protocol[row] = cli.digest(settings[row], 6)
-    wanted = dict(w.split("=", 1) for w in args.where.split(",") if w) if getattr(args, "where", "") else {}
-    keep = {row for row in groups if all(str({"obs": row[1], "scale": row[2], **settings[row]}.get(k)) == v
-                                         for k, v in wanted.items())}      # --where: the rows of one protocol
+    wanted = parse_where(getattr(args, "where", ""))
+    keep = {row for row in groups if matches(where_fields(row, settings[row], groups[row]), wanted)}
     if not keep:
         raise ev.UserError(f"no records in {args.results}/cells match --where {args.where}; drop it to see every row.")
+    one_dataset(groups, keep, protocol, args)
     groups, settings = ({r: d[r] for r in keep} for d in (groups, settings))
     tags = claims.variant_tags(settings)
     name = lambda t, o, sc, v: (f"{t}{'' if sc == 'course' else ' (' + sc + ')'}{tags.get((t, o, sc, v), '')}"
@@ -140,6 +142,58 @@ def table(args):
         into_markdown(args.readme, f"<!-- table1 where={args.where} -->", text)
     print(text)
     return text
+
+
+def parse_where(where):
+    """--where k=v,k2=v2|v3 -> {k: [v], k2: [v2, v3]}: each key must match, to one of its alternatives."""
+    wanted = {}
+    for w in (x for x in where.split(",") if x):
+        if "=" not in w:
+            raise ev.UserError(f"--where {where}: {w!r} is not key=value; write e.g. sources=calibrated,dataset=d812a0.")
+        k, v = w.split("=", 1)
+        wanted[k] = v.split("|")
+    return wanted
+
+
+def where_fields(row, settings, cells):
+    """What --where can match a row on: its obs, scale and settings, and `dataset`, its data's fingerprint."""
+    rec = next(iter(cells.values()))[0]
+    return {"obs": row[1], "scale": row[2], **settings, "dataset": rec["outcome"].get("dataset_fingerprint", "")}
+
+
+def matches(fields, wanted):
+    """Every key of `wanted` matches one of its alternatives; a dataset by its fingerprint's first digits."""
+    return all(any(str(fields.get(k)).startswith(v) if k == "dataset" else str(fields.get(k)) == v for v in vs)
+               for k, vs in wanted.items())
+
+
+def one_dataset(groups, keep, protocol, args):
+    """A table never pools: a task's cells of one protocol (obs, scale, settings) recorded on more than one
+    dataset (a file remade elsewhere, or with other content) are refused among the kept rows, naming the
+    datasets and how to pick one (--where dataset=<fingerprint>, alternatives joined by |); where --where
+    did pick, it says which datasets it left out."""
+    def by(rows):
+        out = {}
+        for row in rows:
+            out.setdefault((row[0], row[1], row[2], protocol[row]), []).append(row)
+        return out
+
+    def fp(row):
+        return where_fields(row, {}, groups[row])["dataset"]
+
+    def name(rows):
+        return ", ".join(f"{fp(r)[:6]} ({sum(map(len, groups[r].values()))} records)" for r in sorted(rows, key=fp))
+    every, kept = by(groups), by(keep)
+    clashes = [f"{t} {o} {sc} (settings {p}): {name(rows)}" for (t, o, sc, p), rows in sorted(kept.items()) if len(rows) > 1]
+    if clashes:
+        first = min(kept[next(k for k in sorted(kept) if len(kept[k]) > 1)], key=fp)
+        raise ev.UserError(f"{args.results}/cells holds one protocol's cells on more than one dataset ({'; '.join(clashes)}), "
+                           f"and a table never pools them: pick one per task with --where dataset=<fingerprint> "
+                           f"(alternatives joined by |, e.g. dataset={fp(first)[:6]}).")
+    for k, rows in sorted(kept.items()):
+        if len(every[k]) > len(rows):
+            print(f"note: {k[0]} {k[1]} {k[2]} (settings {k[3]}) also has records on "
+                  f"{name([r for r in every[k] if r not in rows])}; --where {args.where} left them out")
 
 
 def reach_table(groups, rows, cols, name):

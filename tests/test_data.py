@@ -121,6 +121,41 @@ def test_the_fingerprint_is_the_content_not_the_bytes(data, tmp_path):
     assert artifacts.fingerprint(wider) != artifacts.fingerprint(path)     # float32 -> float64: other inputs
 
 
+def test_rekey_moves_byte_keyed_records_to_content_keys_once(data, tmp_path):
+    """common/rekey.py: a record keyed on a present file's byte hash gets its content hash, a key recomputed
+    from the outcome (cli.digest, as records.record_key makes it) and the file name that follows; one on a
+    file that is gone keeps its key; lengths.json's names follow; a second run changes nothing."""
+    from common import artifacts, cli, rekey
+    root, results = tmp_path / "data", tmp_path / "results"
+    os.makedirs(root)
+    path = str(root / "x.hdf5")
+    data.write_dataset(path, [fake_episode(np.random.default_rng(2), 8)], {"env_name": "Coffee_D0", "type": 1,
+                                                                           "env_kwargs": {}}, valid_frac=0.0)
+    old, new = artifacts.bytes_hash(path), artifacts.content_hash(path)
+    assert old != new and artifacts.fingerprint(path) == new
+    made = {}
+    for fp, name in ((old, "here"), ("0123456789abcdef", "gone")):
+        outcome = {"task": "coffee", "policy": "goal", "steps": 5, "dataset_fingerprint": fp}
+        key = cli.digest(outcome)
+        made[name] = str(results / "cells" / f"coffee__state__goal__course__{key}__seed0.json")
+        artifacts.write_json(made[name], {"task": "coffee", "obs": "state", "policy": "goal", "scale": "course",
+                                          "key": key, "outcome": outcome, "rollouts": [{"success": 1}]})
+    artifacts.write_json(str(results / "diagnosis" / "lengths.json"),
+                         {f"{path}@{old[:6]}": {"fingerprint": old, "source_fingerprint": "f" * 16, "demos": 1}})
+    moved, left = rekey.main(rekey.Args(data=str(root), results=str(results)))
+    assert moved == 1 and list(left) == ["0123456789abcdef"] and os.path.exists(made["gone"])
+    assert not os.path.exists(made["here"])
+    want = {"task": "coffee", "policy": "goal", "steps": 5, "dataset_fingerprint": new}
+    (got,) = [p for p in os.listdir(results / "cells") if p != os.path.basename(made["gone"])]
+    assert got == f"coffee__state__goal__course__{cli.digest(want)}__seed0.json"
+    rec = artifacts.read_json(str(results / "cells" / got))
+    assert rec["outcome"] == want and rec["key"] == cli.digest(want) and rec["dataset_bytes"] == old
+    lengths = artifacts.read_json(str(results / "diagnosis" / "lengths.json"))
+    assert lengths == {f"{path}@{new[:6]}": {"fingerprint": new, "bytes_fingerprint": old,
+                                             "source_fingerprint": "f" * 16, "demos": 1}}
+    assert rekey.main(rekey.Args(data=str(root), results=str(results)))[0] == 0     # once
+
+
 def test_interrupted_write_leaves_nothing(data, tmp_path):
     path = str(tmp_path / "x.hdf5")
     with open(path, "w") as f:

@@ -129,6 +129,33 @@ def test_rows_say_whose_sources_generated_their_data(tmp_path):
     assert [line.split(" | ")[0] for line in only if line.startswith("| kitchen")] == ["| kitchen"]
 
 
+def test_a_table_never_pools_one_protocols_cells_on_two_datasets(tmp_path, capsys):
+    """Coffee's goal cell recorded on two datasets under one protocol (a file remade elsewhere): the table
+    refuses, naming both, until --where dataset= picks one; it then says what it left out. The average
+    is over the picked rows only: Coffee 1.0 and Threading 0.5 -> 0.75 (pooled, Coffee would count as 0.5)."""
+    results = str(tmp_path)
+    for task, fp, rate in (("coffee", "aaaa110000", 1.0), ("coffee", "bbbb220000", 0.0), ("threading", "cccc330000", 0.5)):
+        for seed in range(2):
+            rolls = [{"i": i, "success": int(i < 10 * rate), "steps": 5, "draw": 0, "fluctuations": 0} for i in range(10)]
+            outcome = {"task": task, "obs": "state", "policy": "goal", "scale": "course", "dataset_fingerprint": fp}
+            artifacts.write_json(evaluation.cell_path(results, task, "state", "goal", "course", fp, seed),
+                                 {"task": task, "obs": "state", "policy": "goal", "scale": "course", "seed": seed,
+                                  "outcome": outcome, "rollouts": rolls, "data": "generated", "sources": "calibrated"})
+    with pytest.raises(evaluation.UserError, match=r"coffee state course .*aaaa11 \(2 records\), bbbb22 \(2 records\).*--where dataset="):
+        table1.table(table1.Table(results=results))
+    with pytest.raises(evaluation.UserError, match="more than one dataset"):
+        table1.table(table1.Table(results=results, where="sources=calibrated"))
+    lines = table1.table(table1.Table(results=results, where="dataset=aaaa11|cccc")).splitlines()
+    assert "note: coffee state course" in capsys.readouterr().out      # it says which records it left out
+    assert [line.split(" | ")[:3] for line in lines if line.startswith(("| coffee |", "| threading |"))] == [
+        ["| coffee", "state", "1.00 ± 0.00"], ["| threading", "state", "0.50 ± 0.00"]]
+    assert any(line.startswith("| average (course, 2 of 2 tasks) | state | 0.75 ± 0.25") for line in lines)
+    only = table1.table(table1.Table(results=results, where="dataset=bbbb")).splitlines()
+    assert [line.split(" | ")[:3] for line in only if line.startswith("| coffee |")] == [["| coffee", "state", "0.00 ± 0.00"]]
+    with pytest.raises(evaluation.UserError, match="is not key=value"):
+        table1.table(table1.Table(results=results, where="calibrated"))
+
+
 def test_reach_table_counts_rollouts_by_their_furthest_plan_step(tmp_path):
     """The plan-reach table: per cell, the % of rollouts whose furthest plan step is >= k, k = 1..K,
     counted here by hand; records without the count (older ones) leave their cell out."""
