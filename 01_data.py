@@ -47,7 +47,8 @@ STD_FLOOR = 0.1   # observation normaliser's smallest std (docs/environment.md: 
 def frame_storage(x):
     """create_dataset's storage of uint8 frames x (T, H, W, 3): gzip, as robomimic writes its image datasets,
     one frame a chunk. Not lzf: h5py's LZF filter gave other bytes for the same frames from one run to the next
-    (its output still exact), and the results store keys on a file's bytes (docs/data.md)."""
+    (its output still exact); the store keys on content now (docs/data.md), but a byte-identical remake is what
+    bench/default_data.py compares."""
     return {"compression": "gzip", "compression_opts": 4, "chunks": (1, *x.shape[1:])}
 
 

@@ -231,7 +231,7 @@ def generate(args, exist_ok=False):
                         args.max_attempts or 10 * args.n + 20, keep_failures=True, desc=f"generate {task}", tally=tally,
                         journal=(out + ".attempts", artifacts.fingerprint(source)))    # a killed run resumes
 
-    def record():   # the source by name and content, not by path: the file's bytes (which records key on)
+    def record():   # the source by name and content, not by path: the file's bytes
         rate = tally["successes"] / max(tally["attempts"], 1)           # must not depend on the folder it was made in
         print(f"generation success rate {tally['successes']}/{tally['attempts']} = {rate:.3f}")
         made_by = teleop.source_operator(source)     # recorded only where the source file records it
