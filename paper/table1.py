@@ -5,7 +5,9 @@ paper's marks (bold best, "(worst)"), and the expert's success per row; under ea
 paper's own (PAPER_TABLE1, MimicGen data, its marks over the same columns). An average row per
 modality, scale and protocol (mean ± std over tasks, as the paper's), over the tasks that every
 column has, else n/a. Then the claims C1, C2 and C4 for each average row (paper/claims.py), and how far
-along the language plan the rollouts got (`reach_table`, for the records that count it). Written to
+along the language plan the rollouts got (`reach_table`, for the records that count it). A table never
+pools: one task's cells of one protocol on two datasets are refused until `--where dataset=` picks one
+(`one_dataset`). Written to
 results/table.md and a heat-map, results/table.png (with --where: table_<hash>.*, its rows only). The evaluation itself (the records'
 meaning, their summaries) is 06_eval.py's, imported here as `ev`.
 
