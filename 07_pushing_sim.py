@@ -210,7 +210,14 @@ def table(args):
                           f"{steps(args, args.obs)} training steps; "
                           f"run `python 07_pushing_sim.py --obs {args.obs}` first.")
     task_list = sorted({r["task"] for r in records})
-    got = {(r["policy"], r["task"]): r for r in records}
+    got = {}
+    for r in records:   # one record per policy and task: two (another seed, data or settings) are never merged
+        got.setdefault((r["policy"], r["task"]), []).append(r)
+    clash = [f"{p} {t}: {', '.join(sorted(str(r.get('key')) for r in rs))}" for (p, t), rs in sorted(got.items()) if len(rs) > 1]
+    if clash:
+        raise UserError(f"{args.results}/cells holds more than one record of a policy and task at this budget "
+                        f"({'; '.join(clash)}); move the ones this table should not show out of the folder and rerun.")
+    got = {k: rs[0] for k, rs in got.items()}
     head = " | ".join(f"{TASKS[t][0]} (ours)" for t in task_list)
     lines = [f"Table II in simulation ({args.obs} observations, {records[0]['demos']} demos, "
              f"{records[0]['train_steps']} training steps per policy)", "",

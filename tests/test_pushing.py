@@ -128,6 +128,12 @@ def test_table_columns_from_hand_written_records(tmp_path):
     assert "| PDS-l1 | - | 2/3 | 13/20 | 8/20 |" in text
     assert "| *scripted expert (gives the goals; its runs)* | 3/3 | 3/4 | - | - |" in text
     assert "Time-I" not in text
+    # a second record of one policy and task (another key: other data, seed or settings) is refused, not merged
+    artifacts.write_json(evaluation.cell_path(args.results, "push1", "state", "goal", "pushing", "other", 0),
+                         {"task": "push1", "obs": "state", "policy": "goal", "scale": "pushing", "demos": 20, "key": "other",
+                          "train_steps": pushing.STEPS["state"], "successes": 0, "rollouts": [{"i": 0, "success": 0, "draw": 0}]})
+    with pytest.raises(pushing.UserError, match="more than one record of a policy and task.*goal push1"):
+        pushing.table(args)
 
 
 def test_missing_demos_are_generated_by_default_and_collected_on_request(tmp_path, monkeypatch):
