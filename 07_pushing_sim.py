@@ -4,10 +4,11 @@
 for the two tasks for 20 trials": Task 1 pushes a box to a blue goal point, Task 2 pushes
 it around an obstacle box on the way (tasks/push.py: `push1`, `push2`; the robot starts
 away from the box, makes contact and pushes, with non-prehensile contact throughout).
-Here the robot, camera and boxes are robosuite's, the demonstrations are the scripted
-expert's (01_data.py), and every policy is trained (05_train.py) and tested (06_eval.py's
-seeded rollouts: trial i starts from rng([seed, i, draw, 2026]), the expert's final frame is the
-goal, a failed expert run is redrawn) exactly as in the simulated study; only the data budget is the paper's real one.
+Here the robot, camera and boxes are robosuite's, the demonstrations are MimicGen-generated
+from the teleoperator model's 10 sources (datagen/; `--demos-from scripted`: the scripted
+expert's), and every policy is trained (05_train.py) and tested (06_eval.py's seeded rollouts:
+trial i starts from rng([seed, i, draw, 2026]), the expert's final frame is the goal, a failed
+expert run is redrawn) exactly as in the simulated study; only the data budget is the paper's real one.
 
     Table II (paper, real robot, successes of 20):
     policy   goal time-I time-II visual-I visual-II language-I PDS-t2 PDS-v1 PDS-v2 PDS-l1
