@@ -12,14 +12,14 @@ definition, where their dataset is still here:
 - a record whose dataset is not here keeps its key, and the run lists them (per dataset fingerprint), so a
   note can say which could not be re-keyed. Run again, it finds nothing left to do.
 
-Imports common/artifacts.py, common/cli.py and common/records.py; imported by nothing (a command of its own).
+Imports common/artifacts.py, common/cli.py, common/hdf5.py and common/records.py; imported by nothing (a command of its own).
 """
 import glob
 import json
 import os
 from dataclasses import dataclass
 
-from common import artifacts, cli, records
+from common import artifacts, cli, hdf5, records
 
 
 @dataclass
@@ -41,7 +41,9 @@ def old_to_new(data):
     for path in sorted(paths):
         try:
             old, new = artifacts.bytes_hash(path), artifacts.content_hash(path)
-        except OSError as e:   # an unreadable file: its records stay as they are
+        except Exception as e:   # an unreadable or damaged file (common/hdf5.py's test): its records stay as they are
+            if not hdf5.hdf5_error(e):
+                raise
             print(f"skipped {path}: {e}")
             continue
         if old != new:
@@ -49,10 +51,10 @@ def old_to_new(data):
     return out
 
 
-def rekey_record(path, table, dry_run):
-    """(old fingerprint, new path or None) of one record; None where its dataset is not in `table`."""
-    rec = artifacts.read_json(path)
-    outcome = rec.get("outcome") if isinstance(rec, dict) else None
+def rekey_record(path, rec, table, dry_run):
+    """(old fingerprint, new path or None) of one record `rec` read from `path`; None where its dataset is
+    not in `table`."""
+    outcome = rec.get("outcome")
     old = (outcome or {}).get("dataset_fingerprint")
     if old not in table:
         return old, None
@@ -69,6 +71,11 @@ def rekey_record(path, table, dry_run):
     return old, new
 
 
+# A re-keyed fingerprint's field -> where its byte hash is kept
+OLD_NAMES = {"fingerprint": "bytes_fingerprint", "source_fingerprint": "source_bytes_fingerprint",
+             "dataset_fingerprint": "dataset_bytes"}
+
+
 def rekey_named(path, table, dry_run):
     """lengths.json ({"<file>@<6 digits>": {"fingerprint", "source_fingerprint", ...}}) and goal_gap.json
     ({"dataset_fingerprint", ...}): the fingerprints they hold, re-keyed; returns how many changed."""
@@ -80,9 +87,9 @@ def rekey_named(path, table, dry_run):
     def swap(entry):
         nonlocal n
         out = dict(entry)
-        for k in ("fingerprint", "source_fingerprint", "dataset_fingerprint"):
+        for k, kept_as in OLD_NAMES.items():
             if out.get(k) in table:
-                out[k.replace("fingerprint", "bytes_fingerprint") if k != "dataset_fingerprint" else "dataset_bytes"] = out[k]
+                out[kept_as] = out[k]
                 out[k], n = table[out[k]], n + 1
         return out
     if "dataset_fingerprint" in rec:
@@ -105,9 +112,10 @@ def main(args):
     moved, left = 0, {}
     for folder in sorted(glob.glob(os.path.join(args.results, "**", "cells"), recursive=True)):
         for path in sorted(glob.glob(os.path.join(folder, "*.json"))):
-            if records.read_record(path) is None:   # a damaged one is moved aside and named
+            rec = records.read_record(path)
+            if rec is None:   # a damaged one is moved aside and named
                 continue
-            old, new = rekey_record(path, table, args.dry_run)
+            old, new = rekey_record(path, rec, table, args.dry_run)
             if new:
                 moved += 1
             else:

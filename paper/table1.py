@@ -157,10 +157,14 @@ def parse_where(where):
     return wanted
 
 
+def dataset_of(cells):
+    """A row's data fingerprint (one per row: it is part of the row's key)."""
+    return next(iter(cells.values()))[0]["outcome"].get("dataset_fingerprint", "")
+
+
 def where_fields(row, settings, cells):
     """What --where can match a row on: its obs, scale and settings, and `dataset`, its data's fingerprint."""
-    rec = next(iter(cells.values()))[0]
-    return {"obs": row[1], "scale": row[2], **settings, "dataset": rec["outcome"].get("dataset_fingerprint", "")}
+    return {"obs": row[1], "scale": row[2], **settings, "dataset": dataset_of(cells)}
 
 
 def matches(fields, wanted):
@@ -181,7 +185,7 @@ def one_dataset(groups, keep, protocol, args):
         return out
 
     def fp(row):
-        return where_fields(row, {}, groups[row])["dataset"]
+        return dataset_of(groups[row])
 
     def name(rows):
         return ", ".join(f"{fp(r)[:6]} ({sum(map(len, groups[r].values()))} records)" for r in sorted(rows, key=fp))
