@@ -33,8 +33,8 @@ class Table:
     """results folder"""
     where: str = ""
     """only the rows whose settings match, e.g. sources=calibrated,scale=course (docs/results.md's Table I);
-    alternatives joined by |; dataset=<fingerprint's first digits> picks a task's data where records of one
-    protocol were made on more than one dataset (the table refuses to pool them)"""
+    alternatives joined by |, k!=v for "not v"; dataset=<fingerprint's first digits> (or dataset!=...) picks a
+    task's data where records of one protocol were made on more than one dataset (the table refuses to pool them)"""
     readme: str = ""
     """also put the table into this Markdown file, between `<!-- table1 where=<--where> -->` and `<!-- /table1 -->`"""
 
@@ -135,7 +135,8 @@ def table(args):
     lines += [x for x in (paper_row("average", o, cols, ev.subgoals.POLICIES) for o in sorted({r[1] for r in rows})) if x]
     text = "\n".join(lines) + "\n\n" + "\n".join(said) + "\n" + reach_table(groups, rows, cols, name)
     os.makedirs(args.results, exist_ok=True)
-    stem = os.path.join(args.results, "table" + (f"_{cli.digest(wanted, 6)}" if wanted else ""))
+    named = {k + "!" * negated: vs for k, (negated, vs) in wanted.items()}   # the file's name, as before "!=" was
+    stem = os.path.join(args.results, "table" + (f"_{cli.digest(named, 6)}" if wanted else ""))
     with open(stem + ".md", "w") as f:
         f.write((f"Rows where {args.where}\n\n" if wanted else "") + text)
     artifacts.heatmap(grid, cols, [f"{name(*row)} {row[1]}" for row in rows], stem + ".png",
@@ -147,13 +148,14 @@ def table(args):
 
 
 def parse_where(where):
-    """--where k=v,k2=v2|v3 -> {k: [v], k2: [v2, v3]}: each key must match, to one of its alternatives."""
+    """--where k=v,k2=v2|v3,k3!=v4 -> {k: (False, [v]), k2: (False, [v2, v3]), k3: (True, [v4])}: each key
+    must match one of its alternatives (with !=: none of them)."""
     wanted = {}
     for w in (x for x in where.split(",") if x):
         if "=" not in w:
             raise ev.UserError(f"--where {where}: {w!r} is not key=value; write e.g. sources=calibrated,dataset=d812a0.")
         k, v = w.split("=", 1)
-        wanted[k] = v.split("|")
+        wanted[k.rstrip("!")] = (k.endswith("!"), v.split("|"))
     return wanted
 
 
@@ -168,9 +170,11 @@ def where_fields(row, settings, cells):
 
 
 def matches(fields, wanted):
-    """Every key of `wanted` matches one of its alternatives; a dataset by its fingerprint's first digits."""
-    return all(any(str(fields.get(k)).startswith(v) if k == "dataset" else str(fields.get(k)) == v for v in vs)
-               for k, vs in wanted.items())
+    """Every key of `wanted` matches one of its alternatives (none, for k!=v); a dataset by its
+    fingerprint's first digits."""
+    def hit(k, v):
+        return str(fields.get(k)).startswith(v) if k == "dataset" else str(fields.get(k)) == v
+    return all(any(hit(k, v) for v in vs) != negated for k, (negated, vs) in wanted.items())
 
 
 def one_dataset(groups, keep, protocol, args):

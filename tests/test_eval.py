@@ -152,6 +152,9 @@ def test_a_table_never_pools_one_protocols_cells_on_two_datasets(tmp_path, capsy
     assert any(line.startswith("| average (course, 2 of 2 tasks) | state | 0.75 ± 0.25") for line in lines)
     only = table1.table(table1.Table(results=results, where="dataset=bbbb")).splitlines()
     assert [line.split(" | ")[:3] for line in only if line.startswith("| coffee |")] == [["| coffee", "state", "0.00 ± 0.00"]]
+    but = table1.table(table1.Table(results=results, where="dataset!=aaaa")).splitlines()   # "not this one" keeps the rest
+    assert [line.split(" | ")[:3] for line in but if line.startswith(("| coffee |", "| threading |"))] == [
+        ["| coffee", "state", "0.00 ± 0.00"], ["| threading", "state", "0.50 ± 0.00"]]
     with pytest.raises(evaluation.UserError, match="is not key=value"):
         table1.table(table1.Table(results=results, where="calibrated"))
 
