@@ -111,6 +111,10 @@ class Table:
     """`table`: the multi-task table from the records in <results>/multitask/cells."""
     results: str = "results"
     """results folder"""
+    where: str = ""
+    """only the records whose settings match (paper/table1.py's --where: k=v, alternatives joined by |, k!=v;
+    dataset=<the mixture's fingerprint, first digits>, key=<the cell's key>); it picks where one policy's
+    records of a mixture hold more than one key, which the table refuses to pool"""
     readme: str = ""
     """also put the table into this Markdown file, between `<!-- multitask -->` and `<!-- /multitask -->`"""
 
@@ -422,9 +426,14 @@ def table(args):
     if not recs:
         raise UserError(f"no multi-task results in {args.results}/multitask/cells; run "
                         f"`python 08_multitask.py --policy pds-l1` first.")
+    wanted = table1.parse_where(args.where)
+    recs = [r for r in recs if table1.matches(where_fields(r), wanted)]
+    if not recs:
+        raise UserError(f"no multi-task record in {args.results}/multitask/cells matches --where {args.where}.")
     out = []
     for (obs, scale, tasks_) in sorted({(r["obs"], r["scale"], ",".join(r["multitask"]["tasks"])) for r in recs}):
         mine = [r for r in recs if (r["obs"], r["scale"], ",".join(r["multitask"]["tasks"])) == (obs, scale, tasks_)]
+        one_key(mine, args)
         by_policy = {}
         for r in mine:
             by_policy.setdefault(r["policy"], {}).setdefault(r["task"], []).append(r)
@@ -447,6 +456,27 @@ def table(args):
                                                         end="<!-- /multitask -->")
     print(text)
     return text
+
+
+def where_fields(rec):
+    """What --where matches a record on: its settings (outcome), `dataset` (the mixture's fingerprint) and `key`."""
+    outcome = rec.get("outcome", {})
+    return {**outcome, "dataset": outcome.get("dataset_fingerprint", ""), "key": rec.get("key", "")}
+
+
+def one_key(recs, args):
+    """A table never pools: one mixture's records of a policy under more than one key (other settings, or
+    member files remade with other content) are refused, naming the keys and how to pick one."""
+    keys = {}
+    for r in recs:
+        keys.setdefault(r["policy"], {}).setdefault(r.get("key", ""), []).append(r)
+    clashes = [f"{p}: " + ", ".join(f"key {k} on data {rs[0].get('outcome', {}).get('dataset_fingerprint', '')[:6]} "
+                                    f"({len(rs)} records)" for k, rs in sorted(ks.items()))
+               for p, ks in sorted(keys.items()) if len(ks) > 1]
+    if clashes:
+        raise UserError(f"{args.results}/multitask/cells holds one mixture's records of a policy under more than one "
+                        f"key ({'; '.join(clashes)}), and a table never pools them: pick with --where "
+                        f"dataset=<fingerprint> or key=<key> (or a setting, e.g. steps=5000).")
 
 
 def sweep_order(policies):

@@ -118,6 +118,26 @@ def test_the_table_averages_per_seed_marks_missing_records_and_fills_the_readme(
     assert np.isnan(grid[1, :3]).all() and grid[1, 3] == 0.29 and np.isnan(grid[2]).all()
 
 
+def test_the_table_never_pools_a_policys_records_under_two_keys(tmp_path):
+    """One policy's records of one mixture under two keys (member files remade with other content): the
+    table refuses, naming both keys, until --where picks one by its data's fingerprint (or by key)."""
+    for key, fp, rate in (("k1", "aaaa11", 1.0), ("k2", "bbbb22", 0.0)):
+        for task in ("coffee", "threading"):
+            artifacts.write_json(str(tmp_path / "multitask" / "cells" / f"{task}_goal_{key}.json"), {
+                "task": task, "obs": "image", "scale": "course", "policy": "goal", "seed": 0, "key": key,
+                "outcome": {"steps": 5000, "dataset_fingerprint": fp}, "rollouts": [{"success": rate > 0}] * 10,
+                "success_rate": rate, "wall_s": 60.0, "train_wall_s": 600.0, "args": {"seeds": 1},
+                "multitask": {"tasks": ["coffee", "threading"], "per_task": 100, "factor": 2}})
+    with pytest.raises(multi.UserError, match=r"goal: key k1 on data aaaa11 \(2 records\), key k2 on data bbbb22"):
+        multi.table(multi.Table(results=str(tmp_path)))
+    for where, rate in (("dataset=bbbb", "0.00"), ("key=k1", "1.00"), ("dataset!=bbbb", "1.00")):
+        text = multi.table(multi.Table(results=str(tmp_path), where=where))
+        assert next(line for line in text.splitlines() if line.startswith("| goal |")).startswith(
+            f"| goal | {rate} ± 0.00 | {rate} ± 0.00 | {rate} ± 0.00 |")
+    with pytest.raises(multi.UserError, match="matches --where"):
+        multi.table(multi.Table(results=str(tmp_path), where="steps=20000"))
+
+
 def test_the_sweep_runs_the_papers_four_first_then_the_rest_each_once(monkeypatch):
     """`sweep --policies all`: goal, time-I, PDS-v1, PDS-l1, then Table I's other six in its order;
     a list is taken as given (aliases made canonical, repeats dropped); each policy's cell is one evaluate."""
