@@ -470,7 +470,7 @@ def one_key(recs, args):
     keys = {}
     for r in recs:
         keys.setdefault(r["policy"], {}).setdefault(r.get("key", ""), []).append(r)
-    clashes = [f"{p}: " + ", ".join(f"key {k} on data {rs[0].get('outcome', {}).get('dataset_fingerprint', '')[:6]} "
+    clashes = [f"{p}: " + ", ".join(f"key {k} on data {where_fields(rs[0])['dataset'][:6]} "
                                     f"({len(rs)} records)" for k, rs in sorted(ks.items()))
                for p, ks in sorted(keys.items()) if len(ks) > 1]
     if clashes:
