@@ -6,7 +6,8 @@ encoder. This file gives both what they need, for any dataset:
 
 - **Frames.** An image dataset stores them. A state-only dataset (the paper's state rows)
   stores the MuJoCo state of every step instead, so its frames are rendered by replaying
-  those states, once, and cached beside the dataset (`<stem>.frames.hdf5`). The visual
+  those states, once, and cached beside the dataset (`<stem>.frames.hdf5`; a render killed
+  midway resumes from the demos it finished, kept in `<stem>.frames.journal/`). The visual
   subgoals of a state row are then the paper's: chosen on frames, not on the state vector.
 - **The encoder.** VIP (Ma et al. 2023) trained on the dataset's own frames, cached beside
   the dataset (`<stem>.vip.pt`) with the fingerprint of what it was trained on.
@@ -83,18 +84,27 @@ def _render_demo(job):
 _RENDER = {}
 
 
-def render_frames(dataset, names, workers=2, size=84):
-    """{demo: (T, size, size, 3) uint8} agentview frames rendered by replaying the stored states."""
+def render_frames(dataset, names, workers=2, size=84, journal=None):
+    """{demo: (T, size, size, 3) uint8} agentview frames rendered by replaying the stored states.
+    With a `journal` folder, each finished demo is kept there (artifacts.Journal), so a render
+    killed midway (a thousand demos took 75 min on one core) resumes where it stopped."""
     with data.open_dataset(dataset) as f:
         a = data.env_args(f)
         task = a.get("task") or a["env_name"]
         jobs = [(task, size, f["data"][n]["states"][()], data.load_demo(f, n, [])["model_file"]) for n in names]
+    if journal:
+        code = trial_goals.code_digest([_render_demo, _render_env], size)          # the render path
+        journal = artifacts.Journal(journal, {"dataset": artifacts.fingerprint(dataset), "code": code, "demos": list(names)})
+        if journal.found:
+            print(f"resuming: {journal.found} of {len(jobs)} demos' frames in {journal.folder}")
+    run = functools.partial(journal.run, _render_demo) if journal else _render_demo
+    items = list(enumerate(jobs)) if journal else jobs
     bar = dict(total=len(jobs), desc="render frames from states", unit="demo")
     if workers > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
-            out = list(tqdm(pool.imap(_render_demo, jobs), **bar))
+            out = list(tqdm(pool.imap(run, items), **bar))
     else:
-        out = list(tqdm(map(_render_demo, jobs), **bar))
+        out = list(tqdm(map(run, items), **bar))
         _RENDER.clear()
     return dict(zip(names, out))
 
@@ -115,7 +125,8 @@ def frames(dataset, names, workers=2):
     with artifacts.locked(path):
         got = artifacts.read(path, reader, "rendered-frames cache")
         if got is None:
-            got = render_frames(dataset, names, workers)
+            journal = os.path.splitext(path)[0] + ".journal"          # <stem>.frames.journal/: the demos rendered so far
+            got = render_frames(dataset, names, workers, journal=journal)
             tmp = path + ".partial"
             artifacts.room_for(tmp, sum(x.nbytes for x in got.values()))
             with h5py.File(tmp, "w") as f:
@@ -123,6 +134,7 @@ def frames(dataset, names, workers=2):
                 for n, x in got.items():
                     f.create_dataset(f"{CAMERA}/{n}", data=x, **data.frame_storage(x))
             os.replace(tmp, path)
+            shutil.rmtree(journal, ignore_errors=True)
             print(f"wrote {path} ({sum(len(x) for x in got.values())} frames rendered from the stored states)")
     return got
 

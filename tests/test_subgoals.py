@@ -241,6 +241,39 @@ def test_a_state_only_file_gets_its_visual_subgoals_from_rendered_frames(data, t
         assert f.attrs["embedder"] == "state"
 
 
+def test_a_killed_frame_render_resumes_from_the_demos_it_finished(data, tmp_path, monkeypatch):
+    """vip.frames keeps each rendered demo in a journal: a render killed on its third demo
+    renders only the last two when rerun, its cache holds what an unbroken render gives
+    (each demo's own frames), and the journal is gone once the cache is written."""
+    vip = subgoals.vip
+    path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
+    with h5py.File(path, "a") as f:                      # demo i's states all equal i: its frames can name it
+        for i in range(4):
+            f[f"data/demo_{i}/states"][...] = i
+    calls = []
+
+    def render(job):                                     # a stand-in renderer: frames filled with state + 1
+        calls.append(job)
+        if len(calls) == 3 and kill:
+            raise KeyboardInterrupt
+        return np.full((len(job[2]), 2, 2, 3), job[2][0, 0] + 1, np.uint8)
+    monkeypatch.setattr(vip, "_render_demo", render)
+    names = [f"demo_{i}" for i in range(4)]
+    kill = True
+    with pytest.raises(KeyboardInterrupt):
+        vip.frames(path, names, workers=1)
+    journal = str(tmp_path / "toy.frames.journal")
+    assert not os.path.exists(vip.frames_path(path)) and len(os.listdir(journal)) == 3   # two demos + the key
+    kill, calls[:] = False, []
+    got = vip.frames(path, names, workers=1)
+    assert [int(j[2][0, 0]) for j in calls] == [2, 3]                                  # only the unfinished two
+    for i, n in enumerate(names):
+        np.testing.assert_array_equal(got[n], np.full((60, 2, 2, 3), i + 1, np.uint8))
+    assert not os.path.exists(journal)
+    with h5py.File(vip.frames_path(path), "r") as f:
+        assert sorted(f[vip.CAMERA]) == names and int(f[f"{vip.CAMERA}/demo_3"][0, 0, 0, 0]) == 4
+
+
 @pytest.mark.slow
 def test_cli_label_variance_plot(data, tmp_path):
     path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
