@@ -315,10 +315,14 @@ def label(dataset, cfg, device="cpu", defs=SINGLE):
     stale or if a definition asked for is not there yet (the frame embedder then runs)."""
     with data.open_dataset(dataset):   # a missing or malformed dataset fails here, clearly
         pass
-    path = sidecar_path(dataset)
+    path, fp = sidecar_path(dataset), fingerprint(dataset, cfg)
+    up_to_date = lambda old: old is not None and old[0] == fp and set(defs) <= set(old[1])
+    if up_to_date(sidecar_info(path)):  # read before locking: the file is replaced whole (common/sidecar.py), so a
+        print(f"{path} is up to date")  # policy whose labels are there never waits on another's labelling (renders)
+        return path
     with artifacts.locked(path):       # a second labeller waits, then finds the labels up to date
-        fp, old = fingerprint(dataset, cfg), sidecar_info(path)
-        if old is not None and old[0] == fp and set(defs) <= set(old[1]):
+        old = sidecar_info(path)
+        if up_to_date(old):
             print(f"{path} is up to date")
             return path
         if old is not None and old[0] != fp:

@@ -241,6 +241,22 @@ def test_a_state_only_file_gets_its_visual_subgoals_from_rendered_frames(data, t
         assert f.attrs["embedder"] == "state"
 
 
+def test_labels_already_there_are_read_without_waiting_on_the_lock(data, tmp_path, monkeypatch):
+    """A policy whose definitions are in the sidecar does not take its lock (a cell never waits
+    on another cell's labelling, which may be rendering frames for an hour); one that needs a
+    definition not there yet does, and gets it."""
+    path = tiny_dataset(data, str(tmp_path / "toy.hdf5"))
+    cfg = subgoals.Args(embedder="state")
+    subgoals.label(path, cfg, defs=["goal", "time-1"])
+    taken = []
+    locked = subgoals.artifacts.locked
+    monkeypatch.setattr(subgoals.artifacts, "locked", lambda p: taken.append(p) or locked(p))
+    subgoals.label(path, cfg, defs=["time-1"])
+    assert taken == []
+    subgoals.label(path, cfg, defs=["visual-1"])
+    assert taken == [subgoals.sidecar_path(path)] and "visual-1" in subgoals.sidecar_info(taken[0])[1]
+
+
 def test_a_killed_frame_render_resumes_from_the_demos_it_finished(data, tmp_path, monkeypatch):
     """vip.frames keeps each rendered demo in a journal: a render killed on its third demo
     renders only the last two when rerun, its cache holds what an unbroken render gives
