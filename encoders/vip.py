@@ -84,21 +84,19 @@ def _render_demo(job):
 _RENDER = {}
 
 
-def render_frames(dataset, names, workers=2, size=84, journal=None):
+def render_frames(dataset, names, journal, workers=2, size=84):
     """{demo: (T, size, size, 3) uint8} agentview frames rendered by replaying the stored states.
-    With a `journal` folder, each finished demo is kept there (artifacts.Journal), so a render
-    killed midway (a thousand demos took 75 min on one core) resumes where it stopped."""
+    Each finished demo is kept in the `journal` folder (artifacts.Journal), so a render killed
+    midway (a thousand demos took 82 min on two render processes) resumes where it stopped."""
     with data.open_dataset(dataset) as f:
         a = data.env_args(f)
         task = a.get("task") or a["env_name"]
         jobs = [(task, size, f["data"][n]["states"][()], data.load_demo(f, n, [])["model_file"]) for n in names]
-    if journal:
-        code = trial_goals.code_digest([_render_demo, _render_env], size)          # the render path
-        journal = artifacts.Journal(journal, {"dataset": artifacts.fingerprint(dataset), "code": code, "demos": list(names)})
-        if journal.found:
-            print(f"resuming: {journal.found} of {len(jobs)} demos' frames in {journal.folder}")
-    run = functools.partial(journal.run, _render_demo) if journal else _render_demo
-    items = list(enumerate(jobs)) if journal else jobs
+    code = trial_goals.code_digest([_render_demo, _render_env], size)          # the render path
+    journal = artifacts.Journal(journal, {"dataset": artifacts.fingerprint(dataset), "code": code, "demos": list(names)})
+    if journal.found:
+        print(f"resuming: {journal.found} of {len(jobs)} demos' frames in {journal.folder}")
+    run, items = functools.partial(journal.run, _render_demo), list(enumerate(jobs))
     bar = dict(total=len(jobs), desc="render frames from states", unit="demo")
     if workers > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
@@ -126,7 +124,7 @@ def frames(dataset, names, workers=2):
         got = artifacts.read(path, reader, "rendered-frames cache")
         if got is None:
             journal = os.path.splitext(path)[0] + ".journal"          # <stem>.frames.journal/: the demos rendered so far
-            got = render_frames(dataset, names, workers, journal=journal)
+            got = render_frames(dataset, names, journal, workers)
             tmp = path + ".partial"
             artifacts.room_for(tmp, sum(x.nbytes for x in got.values()))
             with h5py.File(tmp, "w") as f:
